@@ -1,0 +1,33 @@
+"""las2: efficient zero-shot stereo matching with the Lite Any Stereo V2 model family.
+
+``import las2`` is light: torch and the models load on first use of the names below.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "create_model": "las2.models.registry",
+    "list_models": "las2.models.registry",
+    "load_weights": "las2.models.weights",
+    "StereoMatcher": "las2.api",
+}
+
+__all__ = ["__version__", *_LAZY]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from las2.api import StereoMatcher
+    from las2.models.registry import create_model, list_models
+    from las2.models.weights import load_weights
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module = importlib.import_module(_LAZY[name])
+        return getattr(module, name)
+    raise AttributeError(f"module 'las2' has no attribute {name!r}")
