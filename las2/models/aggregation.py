@@ -1,0 +1,86 @@
+"""2-D U-Net cost aggregation with left-image attention (the ``cost_agg`` module)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from las2.models.layers import FasterNetResidual
+
+
+class StripAttention(nn.Module):
+    """Multi-scale strip-convolution attention (MSCA) guided by a left-image feature.
+
+    a = Conv1×1(guide); A = Conv1×1(a + strip7(a) + strip11(a) + strip21(a)); returns A ⊙ cost.
+    Each strip is a depthwise 1×k then k×1 convolution. The gate is unbounded (no sigmoid, no residual).
+
+    Args (forward):
+        cost: B×dim×h×w aggregation features.
+        guide: B×guide_dim×h×w left-image features at the same resolution.
+    """
+
+    def __init__(self, dim: int, guide_dim: int) -> None:
+        super().__init__()
+        self.conv0 = nn.Conv2d(guide_dim, dim, 1)
+        for index, k in enumerate((7, 11, 21)):
+            self.add_module(f"conv{index}_1", nn.Conv2d(dim, dim, (1, k), padding=(0, k // 2), groups=dim))
+            self.add_module(f"conv{index}_2", nn.Conv2d(dim, dim, (k, 1), padding=(k // 2, 0), groups=dim))
+        self.conv3 = nn.Conv2d(dim, dim, 1)
+
+    def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
+        a = self.conv0(guide)
+        b7 = self.conv0_2(self.conv0_1(a))
+        b11 = self.conv1_2(self.conv1_1(a))
+        b21 = self.conv2_2(self.conv2_1(a))
+        return self.conv3(a + b7 + b11 + b21) * cost
+
+
+def _stack(count: int, channels: int, mlp_ratio: float) -> nn.Sequential:
+    return nn.Sequential(*[FasterNetResidual(channels, channels, 1, mlp_ratio) for _ in range(count)])
+
+
+class CostAggregation(nn.Module):
+    """U-Net over the correlation volume, disparity as channels: 1/4 → 1/8 → 1/16 → back to 1/4.
+
+    Args:
+        blocks: FasterNet blocks per level, (1, 2, 4) for S, (4, 8, 16) for M and H, (8, 16, 32) for L.
+        mlp_ratio: MLP expansion r (4 for S/M/H, 8 for L).
+        in_channels: number of disparity hypotheses D (48).
+        guide_channels: channels of the left features p2, p3, p4 (40, 80, 160).
+
+    Forward: cost B×D×h×w and the left feature list [p2, p3, p4, ...] → logits B×D×h×w (non-negative).
+    """
+
+    def __init__(
+        self,
+        blocks: tuple[int, int, int] = (1, 2, 4),
+        mlp_ratio: float = 4.0,
+        in_channels: int = 48,
+        guide_channels: tuple[int, int, int] = (40, 80, 160),
+    ) -> None:
+        super().__init__()
+        c = in_channels
+        self.blocks = tuple(blocks)
+        self.conv0 = _stack(blocks[0], c, mlp_ratio)
+        self.conv1 = FasterNetResidual(c, 2 * c, 2, mlp_ratio)
+        self.conv2 = _stack(blocks[1] - 1, 2 * c, mlp_ratio)
+        self.conv3 = FasterNetResidual(2 * c, 4 * c, 2, mlp_ratio)
+        self.conv4 = _stack(blocks[2] - 1, 4 * c, mlp_ratio)
+        self.conv5 = nn.Sequential(
+            nn.ConvTranspose2d(4 * c, 2 * c, 3, 2, 1, output_padding=1, bias=False), nn.BatchNorm2d(2 * c)
+        )
+        self.conv6 = nn.Sequential(
+            nn.ConvTranspose2d(2 * c, c, 3, 2, 1, output_padding=1, bias=False), nn.BatchNorm2d(c)
+        )
+        self.redir1 = FasterNetResidual(c, c, 1, mlp_ratio)
+        self.redir2 = FasterNetResidual(2 * c, 2 * c, 1, mlp_ratio)
+        self.att0 = StripAttention(c, guide_channels[0])
+        self.att2 = StripAttention(2 * c, guide_channels[1])
+        self.att4 = StripAttention(4 * c, guide_channels[2])
+
+    def forward(self, cost: Tensor, left_features: list[Tensor]) -> Tensor:
+        x = self.att0(self.conv0(cost), left_features[0])
+        t2 = self.att2(self.conv2(self.conv1(x)), left_features[1])
+        t4 = self.att4(self.conv4(self.conv3(t2)), left_features[2])
+        t5 = torch.relu(self.conv5(t4) + self.redir2(t2))
+        return torch.relu(self.conv6(t5) + self.redir1(x))

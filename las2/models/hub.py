@@ -1,0 +1,54 @@
+"""Resolving a weights argument to a local file (optional Hugging Face download)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from las2.errors import CheckpointError
+
+OFFICIAL_REPO = "tomtomtommi/LiteAnyStereoV2"
+OFFICIAL_FILES = {
+    "las2-s": "LAS2_S.pth",
+    "las2-m": "LAS2_M.pth",
+    "las2-l": "LAS2_L.pth",
+    "las2-h": "LAS2_H.pth",
+}
+
+
+def resolve_weights(spec: str | Path) -> Path:
+    """Turn a weights argument into a local checkpoint path.
+
+    - a filesystem path: returned as is (must exist);
+    - ``"hf:<owner>/<repo>/<file>"``: downloaded with ``huggingface_hub`` (optional dependency, cached by it);
+      ``"hf:official/las2-m"`` is a shorthand for the authors' release.
+    """
+    text = str(spec)
+    if text.startswith("hf:"):
+        return _download(text[3:])
+    path = Path(text).expanduser()
+    if not path.is_file():
+        raise CheckpointError(f"weights file not found: {path}")
+    return path
+
+
+def _download(target: str) -> Path:
+    if target.startswith("official/"):
+        variant = target.split("/", 1)[1]
+        if variant not in OFFICIAL_FILES:
+            raise CheckpointError(
+                f"no official checkpoint named {variant!r}; known: {', '.join(OFFICIAL_FILES)}"
+            )
+        repo, filename = OFFICIAL_REPO, OFFICIAL_FILES[variant]
+    else:
+        parts = target.split("/")
+        if len(parts) < 3:
+            raise CheckpointError(f"expected hf:<owner>/<repo>/<file>, got hf:{target}")
+        repo, filename = "/".join(parts[:2]), "/".join(parts[2:])
+    try:
+        from huggingface_hub import hf_hub_download
+    except ImportError as exc:
+        raise CheckpointError("downloading weights needs huggingface_hub: pip install 'las2[hub]'") from exc
+    try:
+        return Path(hf_hub_download(repo_id=repo, filename=filename))
+    except Exception as exc:  # network errors, missing files, offline mode
+        raise CheckpointError(f"could not fetch {filename} from {repo}: {exc}") from exc
