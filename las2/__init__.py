@@ -16,7 +16,7 @@ _LAZY = {
     "StereoMatcher": "las2.api",
 }
 
-__all__ = ["__version__", *_LAZY]
+__all__ = ["__version__", "StereoMatcher", "create_model", "list_models", "load_weights"]
 
 if TYPE_CHECKING:  # pragma: no cover
     from las2.api import StereoMatcher
