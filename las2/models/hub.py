@@ -35,9 +35,7 @@ def _download(target: str) -> Path:
     if target.startswith("official/"):
         variant = target.split("/", 1)[1]
         if variant not in OFFICIAL_FILES:
-            raise CheckpointError(
-                f"no official checkpoint named {variant!r}; known: {', '.join(OFFICIAL_FILES)}"
-            )
+            raise CheckpointError(f"no official checkpoint named {variant!r}; known: {', '.join(OFFICIAL_FILES)}")
         repo, filename = OFFICIAL_REPO, OFFICIAL_FILES[variant]
     else:
         parts = target.split("/")

@@ -53,9 +53,7 @@ class ImageNormalizer(nn.Module):
 def check_input_size(left: Tensor, right: Tensor) -> None:
     """Raise ValueError unless both views are B×3×H×W of equal size with H and W multiples of 32."""
     if left.shape != right.shape:
-        raise ValueError(
-            f"left and right must have the same shape, got {tuple(left.shape)} and {tuple(right.shape)}"
-        )
+        raise ValueError(f"left and right must have the same shape, got {tuple(left.shape)} and {tuple(right.shape)}")
     if left.dim() != 4 or left.shape[1] != 3:
         raise ValueError(f"expected B×3×H×W images, got shape {tuple(left.shape)}")
     h, w = left.shape[-2:]
@@ -104,14 +102,10 @@ class LAS2(nn.Module):
         jetson_mode: bool = False,
     ) -> Tensor | list[Tensor] | tuple[list[Tensor], list[Tensor], list[Tensor]]:
         if max_disp // 4 != self.num_disp:
-            raise ValueError(
-                f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses"
-            )
+            raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
         left_n, feats_l, feats_r = self._features(left, right)
         disp, _ = self._quarter_disparity(feats_l, feats_r)
-        weights = context_weights(
-            self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n
-        )
+        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
         disp_up = context_upsample(disp * 4.0, weights)
         if test_mode:
             return disp_up
@@ -131,9 +125,7 @@ class LAS2(nn.Module):
         """
         left_n, feats_l, feats_r = self._features(left, right)
         disp, prob = self._quarter_disparity(feats_l, feats_r)
-        weights = context_weights(
-            self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n
-        )
+        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
         disp_up = context_upsample(disp * 4.0, weights)
         conf = softmax_confidence(prob, disp)
         conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)

@@ -46,9 +46,7 @@ class FeatureNet(nn.Module):
         self.fpn_layer4 = FPNLayer(320, 160)
         self.fpn_layer3 = FPNLayer(160, 80)
         self.fpn_layer2 = FPNLayer(80, 40)
-        self.out_conv = ConvNormAct(
-            nn.Conv2d(40, 40, 3, 1, 1, bias=False, padding_mode="replicate"), instance_norm(40)
-        )
+        self.out_conv = ConvNormAct(nn.Conv2d(40, 40, 3, 1, 1, bias=False, padding_mode="replicate"), instance_norm(40))
 
     def forward(self, image: Tensor) -> list[Tensor]:
         c2, c3, c4, c5 = self.backbone(image)

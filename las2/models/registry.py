@@ -20,9 +20,7 @@ def canonical_name(name: str) -> str:
     return key
 
 
-def register_model(
-    name: str, description: str = ""
-) -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
+def register_model(name: str, description: str = "") -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
     """Decorator registering a builder ``fn(**kwargs) -> nn.Module`` under ``name``."""
 
     def decorator(fn: Callable[..., nn.Module]) -> Callable[..., nn.Module]:

@@ -155,9 +155,7 @@ def convert_timm_fasternet(state: dict[str, Tensor]) -> dict[str, Tensor]:
     return converted
 
 
-def init_backbone_from_timm(
-    model: nn.Module, weights: str | Path | dict[str, Tensor] | None = None
-) -> list[str]:
+def init_backbone_from_timm(model: nn.Module, weights: str | Path | dict[str, Tensor] | None = None) -> list[str]:
     """Initialise ``model.fnet.backbone`` with ImageNet FasterNet-T0 weights.
 
     ``weights`` may be a timm-layout state dict or file; when None, timm (optional dependency) is asked for its

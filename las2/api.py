@@ -1,0 +1,215 @@
+"""High-level Python API: ``las2.StereoMatcher``.
+
+>>> matcher = las2.StereoMatcher("las2-s", weights="LAS2_S.pth")
+>>> result = matcher.predict("left.png", "right.png")
+>>> result.disparity.shape, result.confidence.max() <= 1
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from las2.errors import InputError
+from las2.imageio import check_pair, to_rgb
+
+
+@dataclass
+class StereoPrediction:
+    """Result for one pair.
+
+    Attributes:
+        disparity: float32 H×W, left-view disparity in pixels of the input resolution (x_right = x_left − d).
+        confidence: float32 H×W in [0, 1] (see :meth:`StereoMatcher.predict`), or None if the backend has none.
+    """
+
+    disparity: np.ndarray
+    confidence: np.ndarray | None
+
+
+class InputPadder:
+    """Replicate-pads B×C×H×W tensors to multiples of ``divis_by`` and crops results back.
+
+    The padding is split as evenly as possible, the smaller half on the left/top, as the official evaluation does.
+    """
+
+    def __init__(self, height: int, width: int, divis_by: int = 32) -> None:
+        pad_h = (-height) % divis_by
+        pad_w = (-width) % divis_by
+        self.height, self.width = height, width
+        self.pads = (pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2)  # left, right, top, bottom
+
+    def pad(self, *tensors: Any) -> list[Any]:
+        import torch.nn.functional as F
+
+        if not any(self.pads):
+            return list(tensors)
+        return [F.pad(t, self.pads, mode="replicate") for t in tensors]
+
+    def unpad(self, tensor: Any) -> Any:
+        left, _, top, _ = self.pads
+        return tensor[..., top : top + self.height, left : left + self.width]
+
+
+def resolve_device(device: str | None) -> str:
+    """``None``/``"auto"`` → ``"cuda"`` when available, else ``"cpu"``; other values are passed through."""
+    import torch
+
+    if device in (None, "auto"):
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"device {device!r} requested but CUDA is not available")
+    return str(device)
+
+
+class StereoMatcher:
+    """Disparity from rectified stereo pairs with a LAS2 model.
+
+    Args:
+        model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``),
+            or an already built ``torch.nn.Module`` following the LAS2 interface.
+        weights: ``"default"`` (the weights shipped with las2 for this model, or random initialisation with a
+            warning when none ship), ``None`` (random initialisation, no warning), a checkpoint path
+            (``.safetensors``/``.pth``) or ``"hf:<owner>/<repo>/<file>"``.
+        device: ``"cpu"``, ``"cuda"``, ``"cuda:1"``, or ``"auto"``.
+        iters: refinement iterations for LAS2-H (default 4); must be ≥ 1. Ignored by feed-forward models.
+        amp: ``None`` (fp32), ``"bf16"`` or ``"fp16"`` autocast.
+        threads: CPU threads for torch (``torch.set_num_threads``), or None to leave as is.
+    """
+
+    def __init__(
+        self,
+        model: Any = "las2-m",
+        weights: str | Path | None = "default",
+        device: str | None = "cpu",
+        iters: int | None = None,
+        amp: str | None = None,
+        threads: int | None = None,
+    ) -> None:
+        import torch
+
+        if threads:
+            torch.set_num_threads(int(threads))
+        if iters is not None and int(iters) < 1:
+            raise InputError(f"iters must be at least 1, got {iters}")
+        if amp not in (None, "bf16", "fp16"):
+            raise InputError(f"amp must be None, 'bf16' or 'fp16', got {amp!r}")
+        self.device = resolve_device(device)
+        self.iters = iters
+        self.amp = amp
+        self.backend: Any = None
+        self.model: Any = None
+        if isinstance(model, torch.nn.Module):
+            self.model_name = type(model).__name__
+            self.model = model
+            self.weights_description = "weights of the given module"
+        elif str(model).lower() == "sgbm":
+            from las2.models.sgbm import SGBMMatcher
+
+            self.model_name = "sgbm"
+            self.backend = SGBMMatcher()
+            self.weights_description = "none (classical OpenCV StereoSGBM)"
+        else:
+            from las2.models.registry import canonical_name, create_model
+
+            self.model_name = canonical_name(str(model))
+            weights, self.weights_description = _resolve_default_weights(self.model_name, weights)
+            self.model = create_model(self.model_name, weights=weights)
+        if self.model is not None:
+            self.model = self.model.to(self.device).eval()
+
+    def __repr__(self) -> str:
+        return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
+
+    def predict(self, left: Any, right: Any) -> StereoPrediction:
+        """Disparity and confidence for one rectified pair.
+
+        Args:
+            left, right: image paths, PIL images, numpy arrays (uint8/uint16 RGB, grayscale or RGBA; floats as
+                0..255) or tensors C×H×W in 0..255, of equal size, at least 32×32 px, any size otherwise.
+        Returns:
+            :class:`StereoPrediction` with ``disparity`` (float32 H×W, px) and ``confidence`` (float32 H×W in
+            [0, 1]): the probability mass of the 1/4-resolution cost-volume softmax within ±1 hypothesis (±4 px) of
+            the soft-argmax estimate, resized bilinearly to the input size. High where the matching cost has one
+            sharp minimum, low where it is flat (textureless) or ambiguous (repetitive, occluded).
+        """
+        return self.predict_batch([left], [right])[0]
+
+    def predict_batch(self, lefts: Sequence[Any], rights: Sequence[Any]) -> list[StereoPrediction]:
+        """Predict several pairs of equal size in one forward pass (see :meth:`predict`)."""
+        if len(lefts) != len(rights):
+            raise InputError(f"{len(lefts)} left images but {len(rights)} right images")
+        if not lefts:
+            return []
+        pairs = []
+        for left, right in zip(lefts, rights, strict=True):
+            left_rgb, right_rgb = to_rgb(left), to_rgb(right)
+            check_pair(left_rgb, right_rgb)
+            pairs.append((left_rgb, right_rgb))
+        if any(p[0].shape != pairs[0][0].shape for p in pairs):
+            raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
+        if self.backend is not None:
+            return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
+        return self._predict_tensors(pairs)
+
+    def _predict_tensors(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
+        import torch
+
+        left = torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2).contiguous()
+        right = torch.from_numpy(np.stack([p[1] for p in pairs])).permute(0, 3, 1, 2).contiguous()
+        padder = InputPadder(left.shape[2], left.shape[3])
+        left, right = padder.pad(left.to(self.device), right.to(self.device))
+        kwargs = {"iters": self.iters} if self.iters is not None and _accepts_iters(self.model) else {}
+        with torch.inference_mode(), _autocast(self.device, self.amp):
+            if hasattr(self.model, "infer"):
+                disparity, confidence = self.model.infer(left, right, **kwargs)
+            else:
+                disparity, confidence = self.model(left, right, test_mode=True, **kwargs), None
+        disparity = padder.unpad(disparity.float())[:, 0].cpu().numpy().astype(np.float32)
+        if confidence is not None:
+            confidence = padder.unpad(confidence.float())[:, 0].cpu().numpy().astype(np.float32)
+        return [
+            StereoPrediction(disparity[i], None if confidence is None else confidence[i]) for i in range(len(pairs))
+        ]
+
+
+def _accepts_iters(model: Any) -> bool:
+    import inspect
+
+    target = model.infer if hasattr(model, "infer") else model.forward
+    return "iters" in inspect.signature(target).parameters
+
+
+def _autocast(device: str, amp: str | None) -> Any:
+    import contextlib
+
+    import torch
+
+    if amp is None:
+        return contextlib.nullcontext()
+    dtype = torch.bfloat16 if amp == "bf16" else torch.float16
+    return torch.autocast(device_type=device.split(":")[0], dtype=dtype)
+
+
+def _resolve_default_weights(model_name: str, weights: str | Path | None) -> tuple[Any, str]:
+    """Map the ``"default"`` weights argument to the shipped file (if any) and describe what is used."""
+    if weights is None:
+        return None, "random initialisation (no weights loaded)"
+    if str(weights) != "default":
+        return weights, str(weights)
+    from las2.models.pretrained import default_weights
+
+    shipped = default_weights(model_name)
+    if shipped is None:
+        warnings.warn(
+            f"no trained weights ship with las2 for {model_name}; using random initialisation "
+            "(pass weights=<checkpoint> for meaningful disparities)",
+            stacklevel=3,
+        )
+        return None, "random initialisation (no trained weights ship for this model)"
+    return shipped, f"shipped default weights {shipped.name}"

@@ -1,0 +1,91 @@
+"""Options and helpers shared by several sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+import glob
+from pathlib import Path
+
+from las2.errors import InputError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
+
+
+def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | None = None) -> None:
+    """--model, --weights, --device, --iters, --threads."""
+    parser.add_argument(
+        "--model",
+        default=default_model,
+        help="las2-s, las2-m, las2-l, las2-h or sgbm (default: the model whose trained weights ship with las2, "
+        "else las2-m)",
+    )
+    parser.add_argument(
+        "--weights",
+        default="default",
+        help="checkpoint (.safetensors or .pth, e.g. the official LAS2_M.pth), 'hf:<owner>/<repo>/<file>', "
+        "'default' (shipped weights) or 'random'",
+    )
+    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (default: auto)")
+    parser.add_argument("--iters", type=int, default=None, help="LAS2-H refinement iterations (default 4)")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch (default: torch's choice)")
+
+
+def build_matcher(args: argparse.Namespace):
+    """A :class:`las2.StereoMatcher` (or ONNX matcher) from the common options."""
+    from las2.api import StereoMatcher
+    from las2.models.pretrained import default_model
+
+    onnx_path = getattr(args, "onnx", None)
+    if onnx_path:
+        from las2.deploy.onnx import OnnxMatcher
+
+        return OnnxMatcher(onnx_path, threads=args.threads)
+    model = args.model or default_model()
+    weights = None if args.weights in ("random", "none") else args.weights
+    return StereoMatcher(model, weights=weights, device=args.device, iters=args.iters, threads=args.threads)
+
+
+def _expand(spec: str) -> list[Path]:
+    if any(ch in spec for ch in "*?["):
+        return [Path(p) for p in sorted(glob.glob(spec)) if Path(p).is_file()]
+    path = Path(spec)
+    if path.is_dir():
+        return sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    return [path]
+
+
+def resolve_pairs(left: str, right: str) -> list[tuple[Path, Path]]:
+    """Pair up left/right inputs: two files, two directories (matched by file name) or two globs (sorted)."""
+    if Path(left).is_dir() != Path(right).is_dir():
+        raise InputError("LEFT and RIGHT must both be files, both directories or both globs")
+    if Path(left).is_dir():
+        lefts = _expand(left)
+        if not lefts:
+            raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {left}")
+        pairs = []
+        for lp in lefts:
+            rp = Path(right) / lp.name
+            if not rp.is_file():
+                raise InputError(f"{lp.name} is in {left} but not in {right}: pairs are matched by file name")
+            pairs.append((lp, rp))
+        return pairs
+    lefts, rights = _expand(left), _expand(right)
+    if not lefts or not rights:
+        raise InputError(f"no files match {left if not lefts else right}")
+    if len(lefts) != len(rights):
+        raise InputError(f"{len(lefts)} left images but {len(rights)} right images")
+    for p in lefts + rights:
+        if not p.exists():
+            raise InputError(f"no such file: {p}")
+    return list(zip(lefts, rights, strict=True))
+
+
+def output_names(pairs: list[tuple[Path, Path]]) -> list[str]:
+    """Output stem per pair: the left file's stem, prefixed by its folder when stems collide (im0, im0, ...)."""
+    stems = [lp.stem for lp, _ in pairs]
+    if len(set(stems)) == len(stems):
+        return stems
+    names = [f"{lp.parent.name}_{lp.stem}" for lp, _ in pairs]
+    if len(set(names)) != len(names):
+        names = [f"{i:05d}_{lp.stem}" for i, (lp, _) in enumerate(pairs)]
+    return names

@@ -1,0 +1,79 @@
+"""``las2 demo``: an offline end-to-end run on an embedded real pair with ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "demo"
+HELP = "run on an embedded real stereo pair (Middlebury Motorcycle) and score it against ground truth"
+DESCRIPTION = """\
+Runs without arguments or network: predicts disparity for the Middlebury 2014 Motorcycle pair that ships with
+scikit-image (skimage.data.stereo_motorcycle, 741x500, dense ground truth), writes disparity, colour and
+confidence images, and prints EPE and bad-2.0 against the ground truth, saying which weights were used.
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-o", "--output-dir", default="las2_demo", help="output directory (default: las2_demo)")
+    parser.add_argument("--model", default=None, help="model (default: the one with shipped weights, else las2-m)")
+    parser.add_argument("--weights", default="default", help="checkpoint to use instead of the shipped weights")
+    parser.add_argument("--device", default="auto", help="cpu, cuda or auto")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
+
+
+def load_demo_pair():
+    """(left uint8 H×W×3, right uint8 H×W×3, ground-truth disparity float32 H×W with inf = unknown)."""
+    try:
+        from skimage.data import stereo_motorcycle
+    except ImportError as exc:  # pragma: no cover - scikit-image is a dependency
+        from las2.errors import InputError
+
+        raise InputError("las2 demo needs scikit-image (pip install scikit-image)") from exc
+    return stereo_motorcycle()
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+    import warnings
+
+    import numpy as np
+
+    from las2.api import StereoMatcher
+    from las2.commands.predict import write_outputs
+    from las2.eval.metrics import bad, epe
+    from las2.models.pretrained import default_model
+
+    left, right, gt = load_demo_pair()
+    model = args.model or default_model()
+    weights = None if args.weights in ("random", "none") else args.weights
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        matcher = StereoMatcher(model, weights=weights, device=args.device, threads=args.threads)
+    random_weights = matcher.weights_description.startswith("random")
+    print(f"model:   {matcher.model_name} on {matcher.device}")
+    print(f"weights: {matcher.weights_description}")
+    if random_weights:
+        print("         (untrained: the numbers below show the pipeline runs, not the model's accuracy)")
+    start = time.perf_counter()
+    result = matcher.predict(left, right)
+    elapsed = time.perf_counter() - start
+    valid = np.isfinite(gt) & (gt > 0)
+    out_dir = Path(args.output_dir)
+    written = write_outputs(
+        out_dir,
+        "motorcycle",
+        ["pfm", "color", "conf"],
+        result.disparity,
+        result.confidence,
+        vmin=0.0,
+        vmax=float(gt[valid].max()),
+    )
+    print(f"pair:    Middlebury 2014 Motorcycle (scikit-image), {left.shape[1]}x{left.shape[0]}, {elapsed:.2f} s")
+    print(f"EPE:     {epe(result.disparity, gt, valid):.3f} px")
+    print(f"bad-2.0: {bad(result.disparity, gt, valid, 2.0):.2f} %  (over {int(valid.sum())} pixels with ground truth)")
+    for path in written:
+        print(f"wrote    {path}")
+    sys.stdout.flush()
+    return 0

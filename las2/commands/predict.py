@@ -1,0 +1,167 @@
+"""``las2 predict``: disparity (and depth point clouds) for your own rectified pairs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from las2.commands.common import add_model_arguments, build_matcher, output_names, resolve_pairs
+from las2.errors import InputError
+from las2.outputs import OUTPUT_KINDS
+
+NAME = "predict"
+HELP = "predict disparity for a rectified stereo pair, or for folders / globs of pairs"
+DESCRIPTION = """\
+Predict left-view disparity (pixels) for rectified stereo pairs.
+
+LEFT and RIGHT are two image files, two directories (pairs matched by file name) or two quoted globs
+(sorted, paired in order). Outputs go to OUTDIR as <name>_disp.pfm (float), <name>_disp.png (KITTI 16-bit,
+value = disparity x 256), <name>_disp.npy, <name>_color.png (turbo), <name>_conf.png (confidence x 255) and
+<name>.ply (binary point cloud in metres coloured by the left image; needs --calib or --fx/--fy/--cx/--cy/--baseline).
+
+examples:
+  las2 predict left.png right.png -o out --weights LAS2_M.pth
+  las2 predict 'cam0/*.png' 'cam1/*.png' -o out --save pfm,color --vmin 0 --vmax 120
+  las2 predict im0.png im1.png --save ply --calib calib.txt --max-depth 20
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("left", help="left image, directory of left images, or glob")
+    parser.add_argument("right", help="right image, directory of right images, or glob")
+    parser.add_argument("-o", "--output-dir", default="las2_out", help="output directory (default: las2_out)")
+    add_model_arguments(parser)
+    parser.add_argument("--onnx", default=None, help="run an exported ONNX model through onnxruntime instead")
+    parser.add_argument(
+        "--save",
+        default="pfm,png16,color",
+        help=f"comma-separated outputs among {','.join(OUTPUT_KINDS)} (default: pfm,png16,color)",
+    )
+    parser.add_argument("--vmin", type=float, default=None, help="disparity shown as the coldest colour")
+    parser.add_argument("--vmax", type=float, default=None, help="disparity shown as the hottest colour")
+    cam = parser.add_argument_group("point cloud (--save ply)")
+    cam.add_argument("--calib", default=None, help="Middlebury/ETH3D calib.txt or KITTI calibration file")
+    cam.add_argument("--fx", type=float, default=None, help="focal length x (px)")
+    cam.add_argument("--fy", type=float, default=None, help="focal length y (px; default fx)")
+    cam.add_argument("--cx", type=float, default=None, help="principal point x (px)")
+    cam.add_argument("--cy", type=float, default=None, help="principal point y (px)")
+    cam.add_argument("--baseline", type=float, default=None, help="baseline (metres)")
+    cam.add_argument("--doffs", type=float, default=0.0, help="principal point offset cx_right - cx_left (px)")
+    cam.add_argument("--max-depth", type=float, default=None, help="drop points farther than this (metres)")
+
+
+def parse_save(text: str) -> list[str]:
+    kinds = [k.strip().lower() for k in text.split(",") if k.strip()]
+    unknown = [k for k in kinds if k not in OUTPUT_KINDS]
+    if unknown or not kinds:
+        raise InputError(
+            f"unknown --save kind(s) {', '.join(unknown) or '(none)'}; choose from {','.join(OUTPUT_KINDS)}"
+        )
+    return kinds
+
+
+def intrinsics_from_args(args: argparse.Namespace):
+    """StereoIntrinsics from --calib or the explicit options; InputError when incomplete."""
+    from las2.camera import StereoIntrinsics, read_intrinsics
+
+    if args.calib:
+        return read_intrinsics(args.calib)
+    missing = [n for n in ("fx", "cx", "cy", "baseline") if getattr(args, n) is None]
+    if missing:
+        raise InputError(
+            "--save ply needs camera intrinsics: give --calib FILE or --fx --cx --cy --baseline "
+            f"(missing: {', '.join('--' + m for m in missing)})"
+        )
+    return StereoIntrinsics(args.fx, args.fy or args.fx, args.cx, args.cy, args.baseline, args.doffs)
+
+
+def write_outputs(
+    out_dir: Path,
+    name: str,
+    kinds: list[str],
+    disparity,
+    confidence,
+    left_rgb=None,
+    intrinsics=None,
+    vmin: float | None = None,
+    vmax: float | None = None,
+    max_depth: float | None = None,
+) -> list[Path]:
+    """Write the requested outputs for one pair; returns the paths written."""
+    import numpy as np
+
+    from las2 import outputs
+
+    written = []
+    for kind in kinds:
+        if kind == "pfm":
+            path = out_dir / f"{name}_disp.pfm"
+            outputs.save_pfm(path, disparity)
+        elif kind == "png16":
+            path = out_dir / f"{name}_disp.png"
+            outputs.save_png16(path, disparity)
+        elif kind == "npy":
+            path = out_dir / f"{name}_disp.npy"
+            outputs.save_npy(path, disparity)
+        elif kind == "color":
+            path = out_dir / f"{name}_color.png"
+            outputs.save_color(path, disparity, vmin, vmax)
+        elif kind == "conf":
+            if confidence is None:
+                warnings.warn("this model gives no confidence; skipping conf output", stacklevel=2)
+                continue
+            path = out_dir / f"{name}_conf.png"
+            outputs.save_confidence(path, confidence)
+        else:  # ply
+            from las2.camera import disparity_to_points
+
+            path = out_dir / f"{name}.ply"
+            points, index = disparity_to_points(disparity, intrinsics, max_depth)
+            colors = np.clip(np.asarray(left_rgb), 0, 255).astype(np.uint8).reshape(-1, 3)[index]
+            outputs.save_ply(path, points, colors)
+        written.append(path)
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from las2.imageio import check_pair, to_rgb
+
+    kinds = parse_save(args.save)
+    intrinsics = intrinsics_from_args(args) if "ply" in kinds else None
+    if args.iters is not None and args.iters < 1:
+        raise InputError(f"--iters must be at least 1, got {args.iters}")
+    pairs = resolve_pairs(args.left, args.right)
+    names = output_names(pairs)
+    matcher = build_matcher(args)
+    out_dir = Path(args.output_dir)
+    print(
+        f"las2 predict: {len(pairs)} pair(s), model {getattr(matcher, 'model_name', 'onnx')}, "
+        f"weights: {getattr(matcher, 'weights_description', '-')}",
+        file=sys.stderr,
+    )
+    for (left_path, right_path), name in tqdm(
+        list(zip(pairs, names, strict=True)), desc="predict", unit="pair", disable=len(pairs) < 2
+    ):
+        left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
+        check_pair(left_rgb, right_rgb)
+        result = matcher.predict(left_rgb, right_rgb)
+        written = write_outputs(
+            out_dir,
+            name,
+            kinds,
+            result.disparity,
+            result.confidence,
+            left_rgb,
+            intrinsics,
+            args.vmin,
+            args.vmax,
+            args.max_depth,
+        )
+        if len(pairs) == 1:
+            for path in written:
+                print(path)
+    return 0

@@ -1,0 +1,136 @@
+"""Turning user images (paths, PIL images, numpy arrays, tensors) into RGB arrays the models accept."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from las2.errors import InputError
+
+MIN_SIDE = 32
+
+
+def load_image(path: str | Path) -> np.ndarray:
+    """Read an image file (PNG, JPEG, ... or a ``.npy`` array) as RGB float32 H×W×3 in 0..255.
+
+    16-bit images are scaled by 255/65535.
+
+    Raises :class:`InputError` naming the file when it is missing, not an image, or truncated.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"no such file: {path}")
+    if not path.is_file():
+        raise InputError(f"not a file: {path}")
+    if path.suffix.lower() == ".npy":
+        try:
+            return array_to_rgb(np.load(path, allow_pickle=False))
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from exc
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read array {path}: {exc}") from exc
+    try:
+        with Image.open(path) as image:
+            image.load()
+            return pil_to_rgb(image)
+    except UnidentifiedImageError as exc:
+        raise InputError(f"not an image file: {path}") from exc
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"cannot read image {path} (truncated or corrupt?): {exc}") from exc
+
+
+def pil_to_rgb(image: Any) -> np.ndarray:
+    """PIL image of any common mode → RGB float32 H×W×3 in 0..255."""
+    mode = image.mode
+    if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
+        return array_to_rgb(np.asarray(image).astype(np.uint16))
+    if mode == "I":  # 32-bit integer, usually a 16-bit PNG opened by older Pillow
+        return array_to_rgb(np.clip(np.asarray(image), 0, 65535).astype(np.uint16))
+    if mode == "F":
+        return array_to_rgb(np.asarray(image, dtype=np.float32))
+    if mode not in ("RGB", "L"):
+        image = image.convert("RGB")
+    return array_to_rgb(np.asarray(image))
+
+
+def array_to_rgb(array: np.ndarray) -> np.ndarray:
+    """numpy image → RGB float32 H×W×3 in 0..255.
+
+    Accepts H×W (grayscale), H×W×1, H×W×3 (RGB) and H×W×4 (RGBA, alpha dropped); uint8 as is, uint16 scaled by
+    255/65535, floats taken as 0..255 (a warning is raised when a float image looks like it is in 0..1).
+    """
+    a = np.asarray(array)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[2] not in (1, 3, 4):
+        raise InputError(
+            f"unexpected image shape {tuple(np.asarray(array).shape)}: expected H×W, H×W×1, H×W×3 or H×W×4"
+        )
+    if a.shape[2] == 4:
+        a = a[..., :3]
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    if a.dtype == np.uint8:
+        out = a.astype(np.float32)
+    elif a.dtype == np.uint16:
+        out = a.astype(np.float32) * (255.0 / 65535.0)
+    elif np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
+        out = a.astype(np.float32)
+        finite = out[np.isfinite(out)]
+        if finite.size and finite.max() <= 1.0 and finite.max() > 0:
+            warnings.warn("float image values are in 0..1; las2 expects 0..255 (multiply by 255)", stacklevel=3)
+    else:
+        raise InputError(f"unsupported image dtype {a.dtype}")
+    return np.ascontiguousarray(out)
+
+
+def tensor_to_rgb(tensor: Any) -> np.ndarray:
+    """torch tensor C×H×W or 1×C×H×W (C = 1, 3 or 4; values 0..255) → RGB float32 H×W×3."""
+    t = tensor.detach().cpu()
+    if t.dim() == 4:
+        if t.shape[0] != 1:
+            raise InputError(f"expected one image, got a batch of shape {tuple(t.shape)}; use predict_batch")
+        t = t[0]
+    if t.dim() == 2:
+        t = t[None]
+    if t.dim() != 3 or t.shape[0] not in (1, 3, 4):
+        raise InputError(f"unexpected tensor shape {tuple(tensor.shape)}: expected C×H×W with C in (1, 3, 4)")
+    return array_to_rgb(t.permute(1, 2, 0).float().numpy())
+
+
+def to_rgb(image: Any) -> np.ndarray:
+    """Any supported image input → RGB float32 H×W×3 in 0..255, checked to be at least 32×32."""
+    try:
+        import torch
+
+        is_tensor = isinstance(image, torch.Tensor)
+    except ImportError:  # pragma: no cover
+        is_tensor = False
+    if isinstance(image, (str, Path)):
+        rgb = load_image(image)
+    elif is_tensor:
+        rgb = tensor_to_rgb(image)
+    elif isinstance(image, np.ndarray):
+        rgb = array_to_rgb(image)
+    elif hasattr(image, "mode") and hasattr(image, "size"):  # PIL image
+        rgb = pil_to_rgb(image)
+    else:
+        raise InputError(f"unsupported image input of type {type(image).__name__}")
+    h, w = rgb.shape[:2]
+    if h < MIN_SIDE or w < MIN_SIDE:
+        raise InputError(f"image is {h}×{w} px; LAS2 needs at least {MIN_SIDE} px in each dimension")
+    return rgb
+
+
+def check_pair(left: np.ndarray, right: np.ndarray) -> None:
+    """Raise :class:`InputError` unless the two views have the same height and width."""
+    if left.shape[:2] != right.shape[:2]:
+        raise InputError(
+            f"left and right images differ in size: {left.shape[1]}×{left.shape[0]} vs "
+            f"{right.shape[1]}×{right.shape[0]} (width×height); a rectified pair has equal sizes"
+        )

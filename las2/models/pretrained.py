@@ -1,0 +1,27 @@
+"""Weights that ship inside the las2 package (``las2/assets/``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+
+# model name -> file name under las2/assets/ (added when trained weights ship)
+SHIPPED: dict[str, str] = {}
+
+
+def default_weights(model_name: str) -> Path | None:
+    """Path of the shipped weights for ``model_name``, or None when none ship."""
+    name = SHIPPED.get(model_name)
+    if name is None:
+        return None
+    path = ASSETS / name
+    return path if path.is_file() else None
+
+
+def default_model() -> str:
+    """The model ``las2 demo`` and ``las2 predict`` use when none is named: one with shipped weights, else las2-m."""
+    for model_name in SHIPPED:
+        if default_weights(model_name) is not None:
+            return model_name
+    return "las2-m"

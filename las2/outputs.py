@@ -1,0 +1,140 @@
+"""Writing prediction outputs: float PFM/NPY, KITTI 16-bit PNG, turbo colour image, confidence, binary PLY.
+
+Every writer goes through :func:`atomic_write`: the file appears complete or not at all.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+OUTPUT_KINDS = ("pfm", "png16", "npy", "color", "conf", "ply")
+KITTI_SCALE = 256.0
+
+# Polynomial fit of Google's Turbo colormap (degree 5 per channel), coefficients for x^0..x^5.
+_TURBO = np.array(
+    [
+        [0.13572138, 4.61539260, -42.66032258, 132.13108234, -152.94239396, 59.28637943],
+        [0.09140261, 2.19418839, 4.84296658, -14.18503333, 4.27729857, 2.82956604],
+        [0.10667330, 12.64194608, -60.58204836, 110.36276771, -89.90310912, 27.34824973],
+    ]
+)
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; move it into place only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp", dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def turbo(values: np.ndarray) -> np.ndarray:
+    """Turbo colormap: values in [0, 1] (any shape) → uint8 RGB (shape + (3,))."""
+    x = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0)
+    powers = np.stack([x**k for k in range(6)], axis=-1)
+    rgb = np.clip(powers @ _TURBO.T, 0.0, 1.0)
+    return (rgb * 255.0 + 0.5).astype(np.uint8)
+
+
+def colorize(disparity: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> np.ndarray:
+    """Disparity H×W → turbo RGB uint8 H×W×3 (near = red, far = blue); range defaults to the map's min/max."""
+    d = np.asarray(disparity, dtype=np.float64)
+    finite = np.isfinite(d)
+    lo = float(d[finite].min()) if vmin is None and finite.any() else float(vmin or 0.0)
+    hi = float(d[finite].max()) if vmax is None and finite.any() else float(vmax if vmax is not None else 1.0)
+    rgb = turbo((np.where(finite, d, lo) - lo) / max(hi - lo, 1e-6))
+    rgb[~finite] = 0
+    return rgb
+
+
+def _save_png(path: Path, array: np.ndarray) -> None:
+    from PIL import Image
+
+    with atomic_write(path) as tmp:
+        Image.fromarray(array).save(tmp, format="PNG")
+
+
+def save_pfm(path: str | Path, disparity: np.ndarray) -> None:
+    """Float32 disparity as PFM (little-endian, pixels)."""
+    from las2.data.formats import write_pfm
+
+    with atomic_write(path) as tmp:
+        write_pfm(tmp, disparity)
+
+
+def save_npy(path: str | Path, disparity: np.ndarray) -> None:
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        np.save(f, np.asarray(disparity, dtype=np.float32))
+
+
+def kitti_png_values(disparity: np.ndarray) -> tuple[np.ndarray, int]:
+    """Disparity (px) → KITTI uint16 values round(d·256) clipped to 0..65535, and the count of saturated pixels."""
+    scaled = np.nan_to_num(np.asarray(disparity, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0) * KITTI_SCALE
+    saturated = int((scaled > 65535).sum())
+    return np.clip(np.round(scaled), 0, 65535).astype(np.uint16), saturated
+
+
+def save_png16(path: str | Path, disparity: np.ndarray) -> int:
+    """KITTI 16-bit PNG (value = disparity × 256; 0 means invalid). Warns and returns the saturated-pixel count."""
+    values, saturated = kitti_png_values(disparity)
+    if saturated:
+        warnings.warn(
+            f"{path}: {saturated} pixels exceed {65535 / KITTI_SCALE:.1f} px and were clipped in the 16-bit PNG",
+            stacklevel=2,
+        )
+    _save_png(Path(path), values)
+    return saturated
+
+
+def save_color(path: str | Path, disparity: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> None:
+    _save_png(Path(path), colorize(disparity, vmin, vmax))
+
+
+def save_confidence(path: str | Path, confidence: np.ndarray) -> None:
+    """Confidence in [0, 1] as an 8-bit grayscale PNG (255 = 1.0)."""
+    _save_png(Path(path), (np.clip(confidence, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
+
+
+def save_ply(path: str | Path, points: np.ndarray, colors: np.ndarray) -> None:
+    """Binary little-endian PLY with float32 x, y, z (metres) and uint8 red, green, blue per vertex."""
+    points = np.asarray(points, dtype="<f4").reshape(-1, 3)
+    colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+    vertex = np.empty(len(points), dtype=[("xyz", "<f4", 3), ("rgb", "u1", 3)])
+    vertex["xyz"] = points
+    vertex["rgb"] = colors
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment written by las2\n"
+        f"element vertex {len(points)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(vertex.tobytes())
+
+
+def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read back a PLY written by :func:`save_ply`: (points N×3 float32, colors N×3 uint8)."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii")
+    count = int(next(line.split()[2] for line in header.splitlines() if line.startswith("element vertex")))
+    vertex = np.frombuffer(data, dtype=[("xyz", "<f4", 3), ("rgb", "u1", 3)], count=count, offset=end)
+    return vertex["xyz"].copy(), vertex["rgb"].copy()

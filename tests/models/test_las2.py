@@ -1,0 +1,157 @@
+"""LAS2-S/M/L: key manifests, parameter counts and bit-level parity with the authors' outputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+import las2
+from las2.models.cost_volume import correlation_volume
+from las2.models.upsampling import context_upsample
+
+PARAMS = {"las2-s": 6_040_420, "las2-m": 10_385_044, "las2-l": 27_099_988}
+ENTRIES = {"las2-s": 336, "las2-m": 504, "las2-l": 728}
+
+
+def read_manifest(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
+    rows = {}
+    for line in path.read_text().splitlines()[1:]:
+        key, shape, dtype = line.split("\t")
+        dims = () if shape == "scalar" else tuple(int(s) for s in shape.split("x"))
+        rows[key] = (dims, dtype)
+    return rows
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_parameter_counts(name: str) -> None:
+    model = las2.create_model(name)
+    assert sum(p.numel() for p in model.parameters()) == PARAMS[name]
+    assert len(model.state_dict()) == ENTRIES[name]
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_state_dict_matches_official_manifest(name: str, shared_dir: Path) -> None:
+    manifest = read_manifest(shared_dir / "reference" / "las2" / f"keys_{name[-1]}.tsv")
+    state = las2.create_model(name).state_dict()
+    assert set(state) == set(manifest)
+    for key, tensor in state.items():
+        shape, dtype = manifest[key]
+        assert tuple(tensor.shape) == shape, key
+        assert str(tensor.dtype).removeprefix("torch.") == dtype, key
+    assert not any(k in state for k in ("image_mean", "image_std", "normalize.image_mean"))
+
+
+@pytest.fixture(scope="module")
+def reference_s(shared_dir: Path):
+    from safetensors.torch import load_file
+
+    ref = shared_dir / "reference" / "las2"
+    model = las2.create_model("las2-s", weights=ref / "las2_s_random.safetensors")
+    vectors = load_file(str(ref / "vectors_s.safetensors"))
+    return model, vectors
+
+
+def _assert_close(actual: torch.Tensor, expected: torch.Tensor, atol: float) -> None:
+    assert actual.shape == expected.shape
+    diff = (actual - expected).abs().max().item()
+    scale = expected.abs().mean().item()
+    assert diff <= atol and diff <= 1e-4 * max(scale, 1.0), f"max abs diff {diff} (mean magnitude {scale})"
+
+
+def test_s_inference_parity(reference_s) -> None:
+    model, v = reference_s
+    with torch.no_grad():
+        disp = model(v["left"].float(), v["right"].float(), test_mode=True)
+    _assert_close(disp, v["test_disp"], 1e-3)
+
+
+def test_s_training_and_feature_parity(reference_s) -> None:
+    model, v = reference_s
+    with torch.no_grad():
+        preds, feats_l, feats_r = model(v["left"].float(), v["right"].float(), kd_mode=True)
+    _assert_close(preds[0], v["train_disp_up"], 1e-3)
+    _assert_close(preds[1], v["train_disp_linear"], 1e-3)
+    for i in range(4):
+        _assert_close(feats_l[i], v[f"features_left_{i}"], 1e-4)
+        _assert_close(feats_r[i], v[f"features_right_{i}"], 1e-4)
+    plain = model(v["left"].float(), v["right"].float())
+    assert isinstance(plain, list) and len(plain) == 2
+
+
+def test_uint8_input_equals_float(reference_s) -> None:
+    model, v = reference_s
+    left, right = v["left"][..., :64, :128], v["right"][..., :64, :128]
+    with torch.no_grad():
+        a = model(left, right, test_mode=True)
+        b = model(left.float(), right.float(), test_mode=True)
+    assert torch.equal(a, b)
+
+
+def test_infer_matches_test_mode_and_confidence_range(reference_s) -> None:
+    model, v = reference_s
+    left, right = v["left"].float()[..., :128, :256], v["right"].float()[..., :128, :256]
+    disp, conf = model.infer(left, right)
+    with torch.no_grad():
+        assert torch.equal(disp, model(left, right, test_mode=True))
+    assert conf.shape == disp.shape
+    assert conf.min() >= 0 and conf.max() <= 1
+
+
+def _reference_correlation(left: torch.Tensor, right: torch.Tensor, num_disp: int) -> torch.Tensor:
+    b, c, h, w = left.shape
+    volume = torch.zeros(b, num_disp, h, w)
+    for d in range(num_disp):
+        if d == 0:
+            volume[:, 0] = (left * right).mean(1)
+        elif d < w:
+            volume[:, d, :, d:] = (left[..., d:] * right[..., :-d]).mean(1)
+    return volume
+
+
+def test_correlation_volume_definition() -> None:
+    torch.manual_seed(0)
+    left, right = torch.randn(2, 40, 5, 30), torch.randn(2, 40, 5, 30)
+    ours = correlation_volume(left, right, 48)  # D > w: shifts beyond the image are zero
+    assert ours.shape == (2, 48, 5, 30)
+    torch.testing.assert_close(ours, _reference_correlation(left, right, 48), rtol=0, atol=1e-6)
+    assert ours[:, 30:].abs().max() == 0
+
+
+def test_context_upsample_definition() -> None:
+    """Row-major 3×3 neighbourhood, zero padding, nearest ×4, weighted sum (checked against F.unfold)."""
+    torch.manual_seed(0)
+    disp = torch.rand(2, 1, 6, 7) * 10
+    weights = torch.softmax(torch.randn(2, 9, 24, 28), dim=1)
+    neighbours = torch.nn.functional.unfold(disp, 3, padding=1).view(2, 9, 6, 7)
+    neighbours = torch.nn.functional.interpolate(neighbours, scale_factor=4, mode="nearest")
+    expected = (neighbours * weights).sum(1, keepdim=True)
+    torch.testing.assert_close(context_upsample(disp, weights), expected, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("size", [(32, 32), (64, 96)])
+def test_small_sizes_run(size: tuple[int, int]) -> None:
+    model = las2.create_model("las2-s")
+    x = torch.rand(1, 3, *size) * 255
+    with torch.no_grad():
+        out = model(x, x, test_mode=True)
+    assert out.shape == (1, 1, *size) and torch.isfinite(out).all()
+
+
+@pytest.mark.parametrize("size", [(33, 64), (64, 65), (250, 500)])
+def test_sizes_not_multiple_of_32_are_rejected(size: tuple[int, int]) -> None:
+    model = las2.create_model("las2-s")
+    x = torch.zeros(1, 3, *size)
+    with pytest.raises(ValueError, match="multiples of 32"):
+        model(x, x, test_mode=True)
+
+
+def test_output_range_and_max_disp_check() -> None:
+    model = las2.create_model("las2-s")
+    x = torch.rand(1, 3, 64, 64) * 255
+    with torch.no_grad():
+        out = model(x, x, test_mode=True)
+    assert out.min() >= 0 and out.max() <= 4 * 47 + 1e-4
+    with pytest.raises(ValueError, match="max_disp"):
+        model(x, x, max_disp=256, test_mode=True)
