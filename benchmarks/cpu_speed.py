@@ -1,0 +1,243 @@
+"""CPU latency of LAS2 inference: eager baseline vs each inference optimisation, and peak memory.
+
+Protocol: batch 1, fp32, 384×1248 (default), ``torch.set_num_threads(THREADS)`` (default 2), random 0–255
+inputs (the cost does not depend on image content), random weights. Every variant is warmed up, then timed in
+``--rounds`` rounds of ``--runs`` runs; the rounds interleave the variants so that background load hits all of
+them alike. Reported: the median of the per-round medians and the overall minimum (ms).
+
+Peak memory (``--memory``): for each model, a fresh Python process imports las2 (baseline RSS, torch not yet
+loaded), imports torch, builds the model (and the optimised copy, in place), runs inference twice and reports
+the kernel's peak RSS (VmHWM) minus the baseline; also minus the RSS after ``import torch``.
+
+Usage::
+
+    python benchmarks/cpu_speed.py                      # S, M, L (and H when registered), all variants
+    python benchmarks/cpu_speed.py --models s --rounds 5 --variants eager optimized onnxruntime
+    python benchmarks/cpu_speed.py --memory --models s m
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+_OFF: dict[str, Any] = dict(
+    fold_bn=False, gemm_blocks=False, fast_norm=False, channels_last=False, fast_correlation=None, fast_upsample=False
+)  # reuse_buffers stays on: it only matters together with gemm_blocks
+_ALL: dict[str, Any] = dict(
+    fold_bn=True, gemm_blocks=True, fast_norm=True, channels_last=True, fast_correlation="band", fast_upsample=True
+)
+
+
+def _cumulative(*names: str) -> dict[str, Any]:
+    options = dict(_OFF)
+    for n in names:
+        options[n] = "band" if n == "fast_correlation" else True
+    return options
+
+
+_STEPS = ("fold_bn", "channels_last", "gemm_blocks", "fast_norm", "fast_correlation", "fast_upsample")
+
+# name → (description, options for optimize_for_inference; None: not an InferenceModel). The "+" rows are
+# cumulative (each adds one change to the row above); the rows after "optimized" are ablations of it.
+VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
+    "eager": ("original model, torch.no_grad", None),
+    "inference_mode": ("original model, torch.inference_mode", None),
+    **{
+        step: (f"+ {step}", _cumulative(*_STEPS[: i + 1]))
+        for i, step in enumerate(_STEPS[:-1])
+    },
+    "optimized": ("+ fast_upsample (all optimisations)", dict(_ALL)),
+    "optimized_nchw": ("all but channels_last", {**_ALL, "channels_last": False}),
+    "no_gemm_blocks": ("all but gemm_blocks", {**_ALL, "gemm_blocks": False}),
+    "no_reuse_buffers": ("all but the reused GEMM workspace", {**_ALL, "reuse_buffers": False}),
+    "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
+    "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
+    "onnxruntime": ("onnxruntime, BN-folded fp32 graph", None),
+}
+DEFAULT_VARIANTS = [
+    "eager", "inference_mode", *_STEPS[:-1], "optimized", "optimized_nchw", "no_gemm_blocks", "onnxruntime"
+]
+
+
+def model_name(short: str) -> str:
+    return short if short.startswith("las2-") else f"las2-{short}"
+
+
+def build_runner(variant: str, model: Any, height: int, width: int, threads: int, tmp: Path) -> Callable[[], Any]:
+    """A zero-argument callable running one inference of ``variant``."""
+    import torch
+
+    left = torch.rand(1, 3, height, width) * 255
+    right = torch.rand(1, 3, height, width) * 255
+    if variant == "eager":
+        def run_eager() -> Any:
+            with torch.no_grad():
+                return model(left, right, test_mode=True)
+
+        return run_eager
+    if variant == "inference_mode":
+        def run_inference_mode() -> Any:
+            with torch.inference_mode():
+                return model(left, right, test_mode=True)
+
+        return run_inference_mode
+    if variant == "onnxruntime":
+        from las2.deploy.onnx import OnnxMatcher, export_onnx
+
+        path = export_onnx(model, tmp / f"{id(model)}.onnx", height, width)
+        session = OnnxMatcher(path, threads=threads)
+        left_np, right_np = left.numpy(), right.numpy()
+        return lambda: session.run(left_np, right_np)
+    from las2.deploy.inference import optimize_for_inference
+
+    fast = optimize_for_inference(model, **(VARIANTS[variant][1] or {}))
+
+    def run_fast() -> Any:
+        with torch.inference_mode():
+            return fast(left, right)
+
+    return run_fast
+
+
+def time_variants(
+    name: str, variants: list[str], height: int, width: int, threads: int, rounds: int, runs: int, warmup: int
+) -> dict[str, dict[str, float]]:
+    import torch
+
+    import las2
+
+    torch.set_num_threads(threads)
+    model = las2.create_model(name)
+    with tempfile.TemporaryDirectory() as tmp:
+        runners = {v: build_runner(v, model, height, width, threads, Path(tmp)) for v in variants}
+        for runner in runners.values():
+            for _ in range(warmup):
+                runner()
+        times: dict[str, list[float]] = {v: [] for v in variants}
+        medians: dict[str, list[float]] = {v: [] for v in variants}
+        for _ in range(rounds):
+            for v, runner in runners.items():
+                this_round = []
+                for _ in range(runs):
+                    start = time.perf_counter()
+                    runner()
+                    this_round.append((time.perf_counter() - start) * 1000.0)
+                times[v].extend(this_round)
+                medians[v].append(statistics.median(this_round))
+    return {
+        v: {"median_of_medians": statistics.median(medians[v]), "min": min(times[v]), "rounds": medians[v]}
+        for v in variants
+    }
+
+
+MEMORY_CHILD = r"""
+import json, sys
+def rss():
+    out = {}
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            key, value = line.split(":", 1)
+            if key in ("VmRSS", "VmHWM"):
+                out[key] = int(value.split()[0]) / 1024.0
+    return out
+import las2
+base = rss()["VmRSS"]
+import torch
+torch.set_num_threads(int(sys.argv[4]))
+after_torch = rss()["VmRSS"]
+name, variant, size = sys.argv[1], sys.argv[2], sys.argv[3]
+h, w = (int(v) for v in size.split("x"))
+model = las2.create_model(name)
+if variant == "optimized":
+    from las2.deploy.inference import optimize_for_inference
+    model = optimize_for_inference(model, inplace=True)
+left = torch.rand(1, 3, h, w) * 255
+right = torch.rand(1, 3, h, w) * 255
+with torch.inference_mode():
+    for _ in range(2):
+        model.infer(left, right)
+peak = rss()["VmHWM"]
+print(json.dumps({"baseline_import_las2_mb": base, "after_import_torch_mb": after_torch, "peak_mb": peak,
+                  "delta_over_import_las2_mb": peak - base, "delta_over_import_torch_mb": peak - after_torch}))
+"""
+
+
+def measure_memory(name: str, variant: str, height: int, width: int, threads: int) -> dict[str, float]:
+    """Peak RSS of inference in a fresh interpreter (see the module docstring)."""
+    result = subprocess.run(
+        [sys.executable, "-c", MEMORY_CHILD, name, variant, f"{height}x{width}", str(threads)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--models", nargs="+", default=None, help="s m l h (default: all registered)")
+    parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=sorted(VARIANTS))
+    parser.add_argument("--height", type=int, default=384)
+    parser.add_argument("--width", type=int, default=1248)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--memory", action="store_true", help="measure peak RSS instead of latency")
+    parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    args = parser.parse_args(argv)
+
+    import las2
+
+    names = [model_name(m) for m in args.models] if args.models else las2.list_models()
+    results: dict[str, Any] = {}
+    if args.memory:
+        print(f"peak RSS of two inferences at {args.height}x{args.width}, fresh process per row (MB)")
+        print("| model | variant | import las2 RSS | + import torch | peak | peak − import las2 | peak − import torch |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for name in names:
+            for variant in ("original", "optimized"):
+                r = measure_memory(name, variant, args.height, args.width, args.threads)
+                results[f"{name}/{variant}"] = r
+                print(
+                    f"| {name} | {variant} | {r['baseline_import_las2_mb']:.0f} | {r['after_import_torch_mb']:.0f} "
+                    f"| {r['peak_mb']:.0f} | {r['delta_over_import_las2_mb']:.0f} "
+                    f"| {r['delta_over_import_torch_mb']:.0f} |",
+                    flush=True,
+                )
+    else:
+        print(
+            f"CPU latency, batch 1, fp32, {args.height}x{args.width}, {args.threads} threads, "
+            f"{args.rounds} rounds x {args.runs} runs (ms: median of round medians / min)"
+        )
+        print("| model | variant | what | median | min | vs eager |")
+        print("|---|---|---|---:|---:|---:|")
+        for name in names:
+            r = time_variants(
+                name, args.variants, args.height, args.width, args.threads, args.rounds, args.runs, args.warmup
+            )
+            results[name] = r
+            ref = r.get("eager", {}).get("median_of_medians")
+            for v, stats in r.items():
+                speedup = f"{ref / stats['median_of_medians']:.2f}x" if ref else "–"
+                print(
+                    f"| {name} | {v} | {VARIANTS[v][0]} | {stats['median_of_medians']:.0f} | {stats['min']:.0f} "
+                    f"| {speedup} |",
+                    flush=True,
+                )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

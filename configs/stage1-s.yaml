@@ -1,0 +1,6 @@
+# LAS2-S, stage 1 (synthetic data, 200K steps).
+base: _stage1.yaml
+model:
+  name: las2-s
+batch:
+  per_device: 16

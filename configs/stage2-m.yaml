@@ -1,0 +1,9 @@
+# LAS2-M, stage 2 (self-distillation from the frozen stage-1 weights, 50K steps).
+base: _stage2.yaml
+model:
+  name: las2-m
+  weights: runs/stage1-m/last.safetensors
+batch:
+  per_device: 16
+loss:
+  type: final

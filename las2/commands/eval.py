@@ -1,0 +1,98 @@
+"""``las2 eval``: zero-shot evaluation on a benchmark under the reference protocol."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "eval"
+HELP = "evaluate a model (or SGBM) on KITTI, ETH3D, Middlebury or DrivingStereo"
+DESCRIPTION = """\
+Evaluate a model on a benchmark's training split with ground truth, following the protocol of the
+LAS reference evaluation (max_disp 192 px by default; predictions are not clipped):
+
+  kitti2012, kitti2015    D1 (error > 3 px and > 5 %, pooled over all pixels) and EPE (mean over images),
+                          on all pixels with ground truth (disp_occ)
+  eth3d                   Bad 1.0 and EPE on non-occluded pixels (mask0nocc == 255), mean over images
+  middlebury-{f,h,q}      Bad 2.0 and EPE on non-occluded pixels, mean over images
+  drivingstereo-weather   D1 (pooled) and EPE (mean over images) per weather and overall, full resolution
+
+Writes results.json (every metric under both aggregations, counts, per-image rows), results.md (the
+paper's table layout) and per_image.csv into --save-dir; --save-images adds colour-coded disparity and
+error maps. --model sgbm runs the classical OpenCV baseline (needs las2[sgbm]).
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from las2.commands.common import add_model_arguments
+    from las2.eval.protocol import PROTOCOLS
+
+    parser.add_argument("--dataset", required=True, choices=sorted(PROTOCOLS), help="benchmark to evaluate")
+    parser.add_argument(
+        "--root",
+        required=True,
+        type=Path,
+        help="dataset root folder (a wrong root prints the expected layout)",
+    )
+    add_model_arguments(parser)
+    parser.add_argument("--onnx", default=None, help="evaluate an exported ONNX model through onnxruntime")
+    parser.add_argument("--max-disp", type=float, default=192.0, help="score only d_gt below this (px)")
+    parser.add_argument("--save-dir", type=Path, default=None, help="output folder (default outputs/eval/…)")
+    parser.add_argument("--save-images", action="store_true", help="also write disparity / error-map PNGs")
+    parser.add_argument("--limit", type=int, default=None, help="evaluate at most N images")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from las2.commands.common import build_matcher
+    from las2.errors import InputError
+    from las2.eval.benchmarks import load_benchmark
+    from las2.eval.matchers import is_sgbm
+    from las2.eval.outputs import markdown_tables, summary_text, write_all
+    from las2.eval.protocol import get_protocol
+    from las2.eval.runner import evaluate
+
+    if args.limit is not None and args.limit < 1:
+        raise InputError(f"--limit must be at least 1, got {args.limit}")
+    protocol = get_protocol(args.dataset, max_disp=args.max_disp)
+    dataset = load_benchmark(args.dataset, args.root)
+    if is_sgbm(args.model or "") and not args.onnx:
+        from las2.models.sgbm import SGBMMatcher
+
+        matcher = SGBMMatcher(max_disp=int(round(args.max_disp)))
+        if args.threads:
+            matcher._cv.setNumThreads(int(args.threads))
+        model_name = "sgbm"
+    else:
+        matcher = build_matcher(args)
+        model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
+    save_dir = args.save_dir or Path("outputs") / "eval" / f"{model_name}_{args.dataset}"
+    result = evaluate(
+        matcher,
+        dataset,
+        protocol,
+        model_name=model_name,
+        progress=not args.no_progress,
+        save_images_to=save_dir / "images" if args.save_images else None,
+        limit=args.limit,
+    )
+    result.info.update(
+        {
+            "root": str(args.root),
+            "weights": getattr(matcher, "weights_description", None) or repr(matcher),
+            "device": getattr(matcher, "device", "cpu"),
+        }
+    )
+    doc = result.to_dict()
+    paths = write_all(doc, save_dir)
+    print(markdown_tables([doc]))
+    print(summary_text(doc))
+    if result.failures:
+        for message in result.failures[:5]:
+            print(f"  failed: {message}", file=sys.stderr)
+    print(f"wrote {paths['json']}, {paths['markdown']}, {paths['csv']}")
+    if result.counts["evaluated"] == 0:
+        print("las2: warning: no image with ground truth was evaluated", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,128 @@
+"""``las2 export``: write a model to ONNX and check it with onnxruntime against PyTorch."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "export"
+HELP = "export a model to ONNX (checked with onnxruntime against PyTorch)"
+DESCRIPTION = """\
+Export LAS2-S/M/L/H to ONNX with the stock torch exporter. The graph takes left/right float32 Bx3xHxW RGB in
+0..255 (H, W multiples of 32) and returns disparity (px) and confidence ([0, 1]), both Bx1xHxW, as
+model.infer does. LAS2-H is exported at a fixed iteration count (--iters, default 4).
+
+Every export is checked: onnxruntime runs the graph on a real pair (the embedded Middlebury Motorcycle pair,
+resized and cropped to the export size, or --left/--right) and the disparity must match PyTorch within
+--tolerance (default 1e-3 px in fp32, 1 px with --fp16). A dynamic graph is checked at two sizes. Nothing is
+written when the check fails.
+
+examples:
+  las2 export --model las2-s --weights LAS2_S.pth -o las2_s.onnx
+  las2 export --model las2-h --weights LAS2_H.pth --iters 4 --opset 17 -o las2_h_384x1248.onnx
+  las2 export --model las2-m --weights LAS2_M.pth --dynamic -o las2_m_dynamic.onnx
+  las2 predict left.png right.png --onnx las2_s.onnx
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", required=True, help="las2-s, las2-m, las2-l or las2-h")
+    parser.add_argument(
+        "--weights",
+        default="default",
+        help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or 'random'",
+    )
+    parser.add_argument("-o", "--output", required=True, type=Path, help="output .onnx file")
+    parser.add_argument("--height", type=int, default=384, help="input height, multiple of 32 (default 384)")
+    parser.add_argument("--width", type=int, default=1248, help="input width, multiple of 32 (default 1248)")
+    parser.add_argument(
+        "--dynamic",
+        action="store_true",
+        help="symbolic batch/height/width (height 64..4096, width 192..8192, multiples of 32); --height/--width "
+        "then give the traced and checked size",
+    )
+    parser.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18; 17 for TensorRT 8.x)")
+    parser.add_argument("--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)")
+    parser.add_argument("--iters", type=int, default=None, help="LAS2-H GRU iterations baked in (default 4)")
+    parser.add_argument(
+        "--exporter",
+        choices=("auto", "dynamo", "torchscript"),
+        default="auto",
+        help="torch.onnx.export backend: dynamo (opset >= 18), torchscript, or auto (dynamo for opset >= 18)",
+    )
+    parser.add_argument("--left", default=None, help="left image of the check pair (default: embedded pair)")
+    parser.add_argument("--right", default=None, help="right image of the check pair")
+    parser.add_argument(
+        "--tolerance", type=float, default=None, help="max abs disparity difference in px (default 1e-3; fp16: 1)"
+    )
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch and onnxruntime")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from las2.api import StereoMatcher
+    from las2.deploy.onnx import FP16_TOLERANCE, FP32_TOLERANCE, DYNAMIC_WIDTH, compare_onnx, export_onnx
+    from las2.deploy.sample import sample_pair
+    from las2.errors import InputError, Las2Error
+    from las2.models.registry import canonical_name
+    from las2.outputs import atomic_write
+
+    name = canonical_name(args.model)
+    if name not in ("las2-s", "las2-m", "las2-l", "las2-h"):
+        raise InputError(f"las2 export supports las2-s, las2-m, las2-l and las2-h, not {args.model!r}")
+    if args.iters is not None and args.iters < 1:
+        raise InputError(f"--iters must be at least 1, got {args.iters}")
+    if args.iters is not None and name != "las2-h":
+        raise InputError("--iters applies to las2-h only (S/M/L are feed-forward)")
+    if args.output.suffix.lower() != ".onnx":
+        raise InputError(f"the output file must end in .onnx, got {args.output}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    weights = None if args.weights in ("random", "none") else args.weights
+    matcher = StereoMatcher(name, weights=weights, device="cpu")
+    model = matcher.model
+    iters = args.iters
+    tolerance = args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
+    sizes = [(args.height, args.width)]
+    if args.dynamic:  # a second, different size proves the graph is really dynamic
+        sizes.append((args.height + 64, max(DYNAMIC_WIDTH[0], args.width - 64)))
+    print(
+        f"las2 export: {name} (weights: {matcher.weights_description}), "
+        f"{'dynamic' if args.dynamic else f'{args.height}x{args.width}'}, opset {args.opset}, "
+        f"{'fp16' if args.fp16 else 'fp32'}" + (f", {iters} iterations" if iters else ""),
+        file=sys.stderr,
+    )
+    with atomic_write(args.output) as tmp:
+        export_onnx(
+            model,
+            tmp,
+            args.height,
+            args.width,
+            dynamic=args.dynamic,
+            opset=args.opset,
+            fp16=args.fp16,
+            iters=iters,
+            exporter=args.exporter,
+        )
+        pair = "embedded Motorcycle pair" if args.left is None else f"{args.left}, {args.right}"
+        for height, width in sizes:
+            left, right = sample_pair(height, width, args.left, args.right)
+            check = compare_onnx(tmp, model, left, right, iters=iters, threads=args.threads)
+            status = "ok" if check.passed(tolerance) else "FAILED"
+            print(
+                f"check {height}x{width} ({pair}): onnxruntime vs PyTorch fp32: max |dd| = "
+                f"{check.disparity_max_abs:.3g} px, mean {check.disparity_mean_abs:.3g} px, confidence max "
+                f"{check.confidence_max_abs:.3g} -> {status} (tolerance {tolerance:g} px)",
+                file=sys.stderr,
+            )
+            if not check.passed(tolerance):
+                raise Las2Error(
+                    f"the ONNX graph differs from PyTorch by {check.disparity_max_abs:.3g} px at {height}x{width} "
+                    f"(tolerance {tolerance:g} px); {args.output} was not written"
+                )
+        size_mb = tmp.stat().st_size / 1e6
+    print(f"wrote {args.output} ({size_mb:.1f} MB)", file=sys.stderr)
+    print(args.output)
+    return 0

@@ -1,0 +1,194 @@
+"""Training augmentation for stereo samples: random crop (with padding) and photometric perturbations.
+
+All functions take a sample dict (see :mod:`las2.data`) and a ``numpy.random.Generator``; datasets seed that
+generator per sample (``(seed, epoch, index)``), so augmentation is reproducible whatever the number of
+loader workers. Geometry is only changed by :func:`random_crop`, which crops images and every ground-truth map
+with the same window; photometric functions change only ``left`` and ``right``.
+
+Stage-2 photometric defaults (:class:`PhotometricConfig`): colour jitter with brightness and contrast factors in
+[0.4, 1.6], saturation in [0, 1.6] and hue shifts of ±0.25 of a turn (applied in random order), gamma in
+[0.7, 1.5], an optional 5×5 Gaussian blur (probability 0.5, σ in [0.1, 2]); the same parameters for both views,
+except with probability 0.2, when each view draws its own ("asymmetric"). These ranges are this project's
+choice for "large" jitter; they are arguments, not constants of the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PhotometricConfig", "random_crop", "photometric", "StereoAugmentation"]
+
+_GT_KEYS = ("disparity", "valid", "nonocc", "disparity_right")
+
+
+def random_crop(sample: dict[str, Any], size: tuple[int, int], rng: np.random.Generator) -> dict[str, Any]:
+    """Crop a random ``size = (height, width)`` window from images and ground truth alike.
+
+    Images smaller than the crop are first padded at the bottom/right with zeros; padded pixels get
+    ``valid = False`` and ``nonocc = False`` and disparity 0. The crop window is recorded in
+    ``meta["crop"] = (y0, x0, height, width)`` (coordinates in the padded image) and the padding in
+    ``meta["pad"] = (bottom, right)``.
+
+    Returns:
+        a new sample dict (input arrays are not modified).
+    """
+    ch, cw = int(size[0]), int(size[1])
+    h, w = sample["left"].shape[:2]
+    pad_b, pad_r = max(0, ch - h), max(0, cw - w)
+    out = dict(sample)
+    out["meta"] = dict(sample.get("meta") or {})
+    has_gt = sample.get("disparity") is not None
+    if has_gt and sample.get("valid") is None:
+        out["valid"] = np.isfinite(sample["disparity"])
+    y0 = int(rng.integers(0, h + pad_b - ch + 1))
+    x0 = int(rng.integers(0, w + pad_r - cw + 1))
+
+    def crop(arr: np.ndarray | None, fill: Any) -> np.ndarray | None:
+        if arr is None:
+            return None
+        if pad_b or pad_r:
+            widths = ((0, pad_b), (0, pad_r)) + ((0, 0),) * (arr.ndim - 2)
+            arr = np.pad(arr, widths, mode="constant", constant_values=fill)
+        return np.ascontiguousarray(arr[y0 : y0 + ch, x0 : x0 + cw])
+
+    out["left"] = crop(sample["left"], 0)
+    out["right"] = crop(sample["right"], 0)
+    for key in _GT_KEYS:
+        if key in out and out[key] is not None:
+            fill = False if out[key].dtype == bool else 0
+            out[key] = crop(out[key], fill)
+    out["meta"]["crop"] = (y0, x0, ch, cw)
+    out["meta"]["pad"] = (pad_b, pad_r)
+    return out
+
+
+@dataclass
+class PhotometricConfig:
+    """Ranges of the stage-2 photometric perturbations (see module docstring for the defaults).
+
+    ``brightness``/``contrast``/``saturation`` are multiplicative factors, ``hue`` a shift in turns (1 = 360°),
+    ``gamma`` the exponent of ``255·(x/255)^γ``; ``blur_prob`` the chance of a 5×5 Gaussian blur with σ in
+    ``blur_sigma``; ``asymmetric_prob`` the chance that the two views get independent parameters.
+    """
+
+    brightness: tuple[float, float] = (0.4, 1.6)
+    contrast: tuple[float, float] = (0.4, 1.6)
+    saturation: tuple[float, float] = (0.0, 1.6)
+    hue: tuple[float, float] = (-0.25, 0.25)
+    gamma: tuple[float, float] | None = (0.7, 1.5)
+    blur_prob: float = 0.5
+    blur_sigma: tuple[float, float] = (0.1, 2.0)
+    asymmetric_prob: float = 0.2
+
+
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+_RGB2YIQ = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]], dtype=np.float64)
+_YIQ2RGB = np.linalg.inv(_RGB2YIQ)
+
+
+def _draw(cfg: PhotometricConfig, rng: np.random.Generator) -> dict[str, Any]:
+    return {
+        "order": rng.permutation(4),
+        "brightness": rng.uniform(*cfg.brightness),
+        "contrast": rng.uniform(*cfg.contrast),
+        "saturation": rng.uniform(*cfg.saturation),
+        "hue": rng.uniform(*cfg.hue),
+        "gamma": rng.uniform(*cfg.gamma) if cfg.gamma is not None else 1.0,
+        "blur": rng.uniform(*cfg.blur_sigma) if rng.random() < cfg.blur_prob else 0.0,
+    }
+
+
+def _hue_matrix(turns: float) -> np.ndarray:
+    """3×3 RGB matrix rotating chroma by ``turns`` in YIQ space (luma preserved)."""
+    a = 2 * math.pi * turns
+    rot = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    return (_YIQ2RGB @ rot @ _RGB2YIQ).astype(np.float32)
+
+
+def _gaussian_blur5(img: np.ndarray, sigma: float) -> np.ndarray:
+    """5×5 separable Gaussian blur with reflect padding. img H×W×3 float32."""
+    k = np.exp(-0.5 * (np.arange(-2, 3, dtype=np.float64) / sigma) ** 2)
+    k = (k / k.sum()).astype(np.float32)
+    h, w = img.shape[:2]
+    p = np.pad(img, ((2, 2), (0, 0), (0, 0)), mode="reflect")
+    v = k[0] * p[0:h] + k[1] * p[1 : h + 1] + k[2] * p[2 : h + 2] + k[3] * p[3 : h + 3] + k[4] * p[4 : h + 4]
+    p = np.pad(v, ((0, 0), (2, 2), (0, 0)), mode="reflect")
+    return (
+        k[0] * p[:, 0:w] + k[1] * p[:, 1 : w + 1] + k[2] * p[:, 2 : w + 2] + k[3] * p[:, 3 : w + 3]
+        + k[4] * p[:, 4 : w + 4]
+    )  # fmt: skip
+
+
+def _apply(img: np.ndarray, prm: dict[str, Any]) -> np.ndarray:
+    x = img.astype(np.float32)
+    for op in prm["order"]:
+        if op == 0:
+            x = x * np.float32(prm["brightness"])
+        elif op == 1:
+            mean = np.float32((x @ _LUMA).mean())
+            x = (x - mean) * np.float32(prm["contrast"]) + mean
+        elif op == 2:
+            gray = (x @ _LUMA)[:, :, None]
+            x = (x - gray) * np.float32(prm["saturation"]) + gray
+        else:
+            x = x @ _hue_matrix(prm["hue"]).T
+        np.clip(x, 0, 255, out=x)
+    if prm["gamma"] != 1.0:
+        x = np.float32(255.0) * np.power(x * np.float32(1 / 255.0), np.float32(prm["gamma"]))
+    if prm["blur"] > 0:
+        x = _gaussian_blur5(x, prm["blur"])
+    return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+
+def photometric(
+    sample: dict[str, Any], rng: np.random.Generator, config: PhotometricConfig | None = None
+) -> dict[str, Any]:
+    """Apply colour jitter, gamma and optional blur to ``left`` and ``right``; ground truth is untouched.
+
+    Both views get the same parameters, except with probability ``config.asymmetric_prob`` when each view
+    draws its own. Parameters drawn are stored in ``meta["photometric"]``. Returns a new sample dict.
+    """
+    cfg = config or PhotometricConfig()
+    asym = rng.random() < cfg.asymmetric_prob
+    p_left = _draw(cfg, rng)
+    p_right = _draw(cfg, rng) if asym else p_left
+    out = dict(sample)
+    out["meta"] = dict(sample.get("meta") or {})
+    out["left"] = _apply(sample["left"], p_left)
+    out["right"] = _apply(sample["right"], p_right)
+    out["meta"]["photometric"] = {"asymmetric": bool(asym), "left": _summary(p_left), "right": _summary(p_right)}
+    return out
+
+
+def _summary(prm: dict[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in prm.items() if k != "order"}
+
+
+class StereoAugmentation:
+    """Crop (optional) then photometric perturbation (optional), as a ``transform(sample, rng)`` callable.
+
+    Args:
+        crop_size: ``(height, width)`` of the random crop, e.g. ``(384, 768)``; None keeps the full image.
+        photometric: a :class:`PhotometricConfig` (stage 2), or None for no photometric change (stage 1 crop
+            only).
+    """
+
+    def __init__(
+        self, crop_size: tuple[int, int] | None = (384, 768), photometric: PhotometricConfig | None = None
+    ) -> None:
+        self.crop_size = tuple(crop_size) if crop_size is not None else None
+        self.photometric_config = photometric
+
+    def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+        if self.crop_size is not None:
+            sample = random_crop(sample, self.crop_size, rng)
+        if self.photometric_config is not None:
+            sample = photometric(sample, rng, self.photometric_config)
+        return sample
+
+    def __repr__(self) -> str:
+        return f"StereoAugmentation(crop_size={self.crop_size}, photometric={self.photometric_config})"

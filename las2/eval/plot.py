@@ -1,0 +1,103 @@
+"""Accuracy against latency (like the paper's Fig. 1) from ``las2 eval`` and ``las2 bench`` JSON files.
+
+Needs matplotlib (extra ``las2[report]``); it is imported on first use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from las2.errors import InputError
+from las2.eval.outputs import BENCHMARK_ORDER
+from las2.eval.protocol import metric_label
+
+
+def split_records(docs: Sequence[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Split loaded JSON documents into eval results and bench entries (a bench file holds a list)."""
+    evals, benches = [], []
+    for doc in docs:
+        kind = doc.get("kind")
+        if kind == "eval":
+            evals.append(doc)
+        elif kind == "bench":
+            benches.extend(doc.get("results", []))
+        else:
+            raise InputError(f"not an eval or bench JSON file (kind={kind!r})")
+    return evals, benches
+
+
+def accuracy_latency_points(
+    evals: Sequence[dict[str, Any]], benches: Sequence[dict[str, Any]], latency_key: str = "median"
+) -> dict[str, list[dict[str, Any]]]:
+    """Per dataset name, the points ``{model, label, latency_ms, value, metric, title}`` of models with both."""
+    devices = {b.get("device") for b in benches}
+    points: dict[str, list[dict[str, Any]]] = {}
+    for ev in evals:
+        headline = ev["protocol"]["headline"]
+        value = ev["metrics"].get(headline)
+        for b in benches:
+            if b["model"] != ev["model"] or value is None:
+                continue
+            label = b["model"] if len(devices) <= 1 else f"{b['model']} ({b.get('device')})"
+            points.setdefault(ev["dataset"], []).append(
+                {
+                    "model": b["model"],
+                    "label": label,
+                    "latency_ms": float(b["latency_ms"][latency_key]),
+                    "value": float(value),
+                    "metric": headline,
+                    "title": ev["title"],
+                }
+            )
+    return points
+
+
+def plot_accuracy_latency(
+    evals: Sequence[dict[str, Any]],
+    benches: Sequence[dict[str, Any]],
+    out_path: str | Path,
+    latency_key: str = "median",
+    log_x: bool = True,
+) -> Path:
+    """Draw one panel per benchmark (headline error vs. latency, lower-left is better) into ``out_path``."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib import ticker
+    except ImportError:
+        raise InputError("las2 report needs matplotlib: pip install 'las2[report]'") from None
+    points = accuracy_latency_points(evals, benches, latency_key)
+    if not points:
+        raise InputError("no model has both an eval result and a bench result (matched by model name)")
+    n = len(points)
+    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.0), squeeze=False)
+    bench0 = benches[0]
+    size = f"{bench0.get('height')}×{bench0.get('width')}"
+    order = {name: i for i, name in enumerate(BENCHMARK_ORDER)}
+    ranked = sorted(points.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0]))
+    for ax, (_, pts) in zip(axes[0], ranked, strict=True):
+        for p in pts:
+            ax.scatter(p["latency_ms"], p["value"], s=40)
+            ax.annotate(p["label"], (p["latency_ms"], p["value"]), textcoords="offset points", xytext=(5, 4))
+        if log_x:
+            ax.set_xscale("log")
+            ax.xaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(ticker.NullFormatter())
+        ax.margins(x=0.25, y=0.12)  # room for the labels of the extreme points
+        ax.set_xlabel(f"latency, {latency_key} (ms) at {size}")
+        ax.set_ylabel(metric_label(pts[0]["metric"]) + " ↓")
+        ax.set_title(pts[0]["title"])
+        ax.grid(True, alpha=0.3)
+    devices = sorted({str(b.get("device_name", b.get("device"))) for b in benches})
+    fig.suptitle("Accuracy vs latency — " + "; ".join(devices), fontsize=9)
+    fig.tight_layout()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=150)
+    plt.close(fig)
+    return out_path

@@ -1,0 +1,218 @@
+"""LAS2-H: the iterative Lite Any Stereo V2 model (M's encoder and aggregation plus a selective-GRU tail).
+
+Pipeline: normalize → FeatureNet on each view → group-wise correlation Gv (8 groups, 48 hypotheses at 1/4) →
+aggregation of its group mean → soft-argmax init δ0 → ``iters`` GRU steps that sample the geometry / all-pairs
+pyramids around δ and add a residual Δ → learned ×4 upsampling with weights from the GRU's mask feature and an
+InstanceNorm image stem.
+"""
+
+from __future__ import annotations
+
+import operator
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from las2.errors import InputError
+from las2.models.aggregation import CostAggregation
+from las2.models.cost_volume import groupwise_correlation
+from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
+from las2.models.layers import ConvNormAct, instance_norm
+from las2.models.lookup import GeometryEncodingVolume, column_index
+from las2.models.neck import FeatureNet
+from las2.models.update import ChannelAttention, ContextNet, SpatialAttention, UpdateBlock
+from las2.models.upsampling import context_upsample, disparity_regression, softmax_confidence
+
+
+@dataclass(frozen=True)
+class LAS2HConfig:
+    """Hyper-parameters of LAS2-H (the released model uses these defaults)."""
+
+    name: str = "las2-h"
+    blocks: tuple[int, int, int] = (4, 8, 16)
+    mlp_ratio: float = 4.0
+    max_disp: int = MAX_DISPARITY
+    iters: int = 4
+    levels: int = 2
+    radius: int = 4
+    groups: int = 8
+    hidden_dim: int = 64
+
+
+LAS2_H = LAS2HConfig()
+
+
+def check_iters(iters: object) -> int:
+    """Return ``iters`` as an int; raise :class:`~las2.errors.InputError` (a ValueError) unless it is an integer ≥ 1.
+
+    Numpy integers are accepted; bools, floats and strings are not.
+    """
+    try:
+        value = operator.index(iters) if not isinstance(iters, bool) else None
+    except TypeError:
+        value = None
+    if value is None or value < 1:
+        raise InputError(f"iters must be an integer >= 1 (number of GRU refinement steps), got {iters!r}")
+    return value
+
+
+class GuidedUpsample(nn.Module):
+    """``spx_2_gru``: fuse the GRU mask feature μ (B×16×h×w) with the image stem s2 (B×16×2h×2w).
+
+    u = LReLU0.01(ConvT4/2/1(μ)) at 1/2; v = LReLU0.01(Conv3×3(cat[u, s2])) (upsampled first) → B×32×2h×2w.
+    """
+
+    def __init__(self, mask_ch: int = 16, stem_ch: int = 16) -> None:
+        super().__init__()
+        self.conv1 = ConvNormAct(nn.ConvTranspose2d(mask_ch, mask_ch, 4, 2, 1, bias=False), None, nn.LeakyReLU(0.01))
+        self.conv2 = ConvNormAct(
+            nn.Conv2d(mask_ch + stem_ch, 2 * stem_ch, 3, 1, 1, bias=False), None, nn.LeakyReLU(0.01)
+        )
+
+    def forward(self, mask: Tensor, stem: Tensor) -> Tensor:
+        u = self.conv1(mask)
+        if u.shape[-2:] != stem.shape[-2:]:
+            u = F.interpolate(u, size=stem.shape[-2:], mode="bilinear", align_corners=False)
+        return self.conv2(torch.cat([u, stem], dim=1))
+
+
+def build_stem() -> nn.Sequential:
+    """H's ``stem_2``: normalized image B×3×H×W → B×16×H/2×W/2 (two convs with InstanceNorm, no norm keys)."""
+    return nn.Sequential(
+        ConvNormAct(nn.Conv2d(3, 16, 3, 2, 1, bias=False), instance_norm(16), nn.LeakyReLU(0.01)),
+        ConvNormAct(nn.Conv2d(16, 16, 3, 1, 1, bias=False), instance_norm(16), nn.ReLU()),
+    )
+
+
+@dataclass
+class _Pass:
+    """Intermediate results of one forward pass (quarter resolution unless stated)."""
+
+    predictions: list[Tensor]  # full-res upsampled disparities, oldest first
+    init_disp: Tensor  # B×1×h×w soft-argmax of the aggregated volume
+    prob: Tensor  # B×D×h×w its softmax
+    disp: Tensor  # B×1×h×w after the last iteration
+    feats_l: list[Tensor]
+    feats_r: list[Tensor]
+
+
+class LAS2H(nn.Module):
+    """LAS2-H, the iterative variant.
+
+    Inputs to :meth:`forward`: ``left``, ``right`` B×3×H×W RGB in 0..255 (float; H, W multiples of 32).
+    Outputs (disparities in full-resolution pixels, left view):
+
+    - ``test_mode=True``: B×1×H×W upsampled disparity after the last iteration (only that one is upsampled).
+    - default: ``[up(iter N), …, up(iter 1), init_bilinear]`` (iters + 1 tensors, index 0 = final).
+    - ``kd_mode=True``: ``(that list, features_left, features_right)``; ``test_mode`` takes precedence.
+
+    ``iters`` (default ``config.iters`` = 4) must be ≥ 1: unlike the official code, which returns None for
+    ``iters=0`` in test mode, this raises :class:`~las2.errors.InputError` (a ValueError).
+
+    ``frozen_modules`` names top-level children kept in eval mode by :meth:`train` (see
+    :func:`las2.models.init.freeze_base`); ``init_report`` records an initialisation from LAS2-M.
+    """
+
+    def __init__(self, config: LAS2HConfig = LAS2_H, iters: int | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.iters = check_iters(config.iters if iters is None else iters)
+        self.num_disp = config.max_disp // 4
+        self.frozen_modules: tuple[str, ...] = ()
+        self.init_report = None  # an las2.models.init.InitReport when built with init_from
+        self.normalize = ImageNormalizer()
+        taps = torch.linspace(-config.radius, config.radius, 2 * config.radius + 1)
+        self.register_buffer("dx", taps.view(1, 1, -1, 1), persistent=False)
+        self.fnet = FeatureNet()
+        self.cost_agg = CostAggregation(config.blocks, config.mlp_ratio, in_channels=self.num_disp)
+        self.stem_2 = build_stem()
+        self.spx_2_gru = GuidedUpsample(16, 16)
+        self.spx_gru = nn.ConvTranspose2d(32, 9, 4, 2, 1)
+        self.cnet = ContextNet(40, config.hidden_dim)
+        self.cam = ChannelAttention(config.hidden_dim)
+        self.sam = SpatialAttention()
+        lookup_ch = config.levels * (2 * config.radius + 1) * (config.groups + 1)
+        self.update_block = UpdateBlock(config.hidden_dim, lookup_ch)
+
+    def train(self, mode: bool = True) -> LAS2H:
+        super().train(mode)
+        for name in self.frozen_modules:
+            getattr(self, name).eval()
+        return self
+
+    def _upsample(self, disp: Tensor, mask: Tensor, stem: Tensor) -> Tensor:
+        """Quarter-res δ (B×1×h×w) → full-res pixels B×1×H×W with 9 context weights from μ and s2."""
+        logits = self.spx_gru(self.spx_2_gru(mask, stem))
+        weights = torch.softmax(logits, dim=1).float()
+        return context_upsample(disp * 4.0, weights)
+
+    def _run(self, left: Tensor, right: Tensor, max_disp: int | None, iters: int | None, every: bool) -> _Pass:
+        max_disp = self.config.max_disp if max_disp is None else max_disp
+        if max_disp // 4 != self.num_disp:
+            raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
+        iters = check_iters(self.iters if iters is None else iters)
+        check_input_size(left, right)
+        left_n = self.normalize(left)
+        right_n = self.normalize(right)
+        stem = self.stem_2(left_n)
+        feats_l = self.fnet(left_n)
+        feats_r = self.fnet(right_n)
+        group_volume = groupwise_correlation(feats_l[0], feats_r[0], self.num_disp, self.config.groups)
+        cost = group_volume.mean(dim=1)
+        init_disp, prob = disparity_regression(self.cost_agg(cost, feats_l))
+
+        hidden, context = self.cnet(feats_l[0])
+        inp = self.cam(context) * context
+        att = self.sam(inp)
+        volume = GeometryEncodingVolume(group_volume, feats_l[0], feats_r[0], self.config.levels, self.config.radius)
+        columns = column_index(init_disp)
+
+        disp = init_disp
+        predictions = []
+        for step in range(iters):
+            disp = disp.detach()
+            lookup = volume.lookup(disp, columns, self.dx)
+            hidden, mask, delta = self.update_block(hidden, inp, lookup, disp, att)
+            disp = disp + delta
+            if every or step == iters - 1:
+                predictions.append(self._upsample(disp, mask, stem))
+        return _Pass(predictions, init_disp, prob, disp, feats_l, feats_r)
+
+    def forward(
+        self,
+        left: Tensor,
+        right: Tensor,
+        max_disp: int | None = None,
+        iters: int | None = None,
+        test_mode: bool = False,
+        kd_mode: bool = False,
+        jetson_mode: bool = False,
+    ) -> Tensor | list[Tensor] | tuple[list[Tensor], list[Tensor], list[Tensor]]:
+        """See the class docstring. ``jetson_mode`` is accepted and ignored (as in the official code)."""
+        result = self._run(left, right, max_disp, iters, every=not test_mode)
+        if test_mode:
+            return result.predictions[-1]
+        init_bilinear = (
+            F.interpolate(result.init_disp, size=left.shape[-2:], mode="bilinear", align_corners=False) * 4.0
+        )
+        predictions = result.predictions[::-1] + [init_bilinear]
+        if kd_mode:
+            return predictions, result.feats_l, result.feats_r
+        return predictions
+
+    @torch.no_grad()
+    def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
+        """Inference with confidence.
+
+        Returns (disparity B×1×H×W in pixels — what ``forward(..., iters=iters, test_mode=True)`` returns —,
+        confidence B×1×H×W in [0, 1]). Confidence is :func:`las2.models.upsampling.softmax_confidence` of the
+        initial 1/4 cost-volume softmax around the initial (pre-GRU) estimate — the probability mass within ±1
+        hypothesis (±4 px) of it — resized bilinearly to full resolution. It rates how peaked the matching cost
+        is; it does not see the GRU's corrections.
+        """
+        result = self._run(left, right, None, iters, every=False)
+        conf = softmax_confidence(result.prob, result.init_disp)
+        conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
+        return result.predictions[-1], conf

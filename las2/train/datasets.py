@@ -1,0 +1,171 @@
+"""Dataset specs of the training configs → datasets and per-stage transforms (on top of :mod:`las2.data`).
+
+A spec is a mapping ``{name, root, repeat, label, protocol, …options}``:
+
+- ``name: synthetic`` → :class:`las2.data.synthetic.SyntheticStereoDataset` (options ``num_samples``,
+  ``height``, ``width``, ``seed`` and :func:`las2.data.synthetic.render_pair` keywords);
+- ``name: pseudo`` → :class:`PseudoLabelDataset`: the pairs of ``root`` (read with the ``folder`` dataset,
+  or ``pairs: <dataset name>``) plus the ``las2 pseudo-label`` output in ``labels``;
+- anything else → :func:`las2.data.build_dataset` ``(name, root, **options)``.
+
+``repeat`` (training only) repeats a dataset in the mixture; ``label`` names a validation set in the logs;
+``protocol`` picks the :mod:`las2.eval.protocol` used to score it (default: EPE / bad-1 / bad-3 per image).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from las2.errors import DatasetError, InputError
+from las2.train.config import TrainConfig, expand_path
+from las2.train.data import MixedDataset
+
+_SPEC_KEYS = ("name", "root", "repeat", "label", "protocol")
+
+
+class PseudoLabelDataset:
+    """Unlabeled pairs with teacher pseudo-labels: ``disparity`` = the teacher's left disparity, ``valid`` =
+    its ``mask0.png`` (M = M_LR ∧ M_edge ∧ M_sky).
+
+    ``pairs``: the pair dataset ``las2 pseudo-label`` read; ``labels``: its output folder. The pairs listed in
+    ``labels/pseudo_labels.json`` are used (so a partial ``--limit`` run trains on the labelled ones); without
+    that file every pair is used with its ``meta['name']`` as folder name.
+    """
+
+    def __init__(self, pairs: Any, labels: str | Path) -> None:
+        from las2.train.pseudo_label import read_label_index, sample_name
+
+        self.pairs, self.labels = pairs, Path(labels)
+        if not self.labels.is_dir():
+            raise DatasetError(f"pseudo-label folder not found: {self.labels} (run `las2 pseudo-label` first)")
+        index = read_label_index(self.labels)
+        if index and max(index) >= len(pairs):
+            raise DatasetError(
+                f"{self.labels} labels pair {max(index)} but {len(pairs)} pairs were found: wrong root or reader?"
+            )
+        self.items = sorted(index.items()) if index else [(i, None) for i in range(len(pairs))]
+        self._name = sample_name
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        from las2.train.pseudo_label import read_pseudo_label
+
+        pair_index, name = self.items[index]
+        sample = dict(self.pairs[pair_index])
+        own = self._name(sample, pair_index)
+        if name is not None and name != own and name != f"{own}_{pair_index:06d}":
+            raise DatasetError(
+                f"{self.labels}: pair {pair_index} is {own!r} but its label folder is {name!r}; the pair folder"
+                " changed since `las2 pseudo-label` ran (label it again)"
+            )
+        disp, keep = read_pseudo_label(self.labels / (name or own))
+        if disp.shape != np.asarray(sample["left"]).shape[:2]:
+            raise DatasetError(
+                f"pseudo-label of pair {pair_index} is {disp.shape}, image is {sample['left'].shape[:2]}"
+            )
+        sample.update(disparity=disp, valid=keep, nonocc=None)
+        return sample
+
+
+def build_dataset_from_spec(spec: dict[str, Any]) -> Any:
+    """Instantiate one dataset spec (see the module docstring). ``root`` and ``labels`` expand ``~``/``$VAR``."""
+    spec = dict(spec)
+    name = str(spec.pop("name"))
+    root = expand_path(spec.pop("root", None))
+    if "labels" in spec:
+        spec["labels"] = expand_path(spec["labels"])
+    for key in _SPEC_KEYS[2:]:
+        spec.pop(key, None)
+    if name == "synthetic":
+        from las2.data.synthetic import SyntheticStereoDataset
+
+        return SyntheticStereoDataset(
+            int(spec.pop("num_samples", 1000)),
+            int(spec.pop("height", 384)),
+            int(spec.pop("width", 768)),
+            seed=int(spec.pop("seed", 0)),
+            **spec,
+        )
+    from las2.data import build_dataset
+
+    if name == "pseudo":
+        labels = spec.pop("labels", None)
+        if not labels or root is None:
+            raise InputError("a 'pseudo' dataset needs 'root' (the image pairs) and 'labels' (pseudo-label folder)")
+        pairs = build_dataset(str(spec.pop("pairs", "folder")), root, **spec)
+        return PseudoLabelDataset(pairs, labels)
+    if root is None:
+        raise InputError(f"dataset {name!r} needs a 'root' folder")
+    return build_dataset(name, root, **spec)
+
+
+def build_train_set(cfg: TrainConfig) -> MixedDataset:
+    """All ``data.train`` specs, mixed with their ``repeat`` factors."""
+    datasets = [build_dataset_from_spec(s) for s in cfg.data.train]
+    for spec, ds in zip(cfg.data.train, datasets, strict=True):
+        if len(ds) == 0:
+            raise DatasetError(f"training dataset {spec.get('name')!r} at {spec.get('root')} is empty")
+    return MixedDataset(datasets, [int(s.get("repeat", 1)) for s in cfg.data.train])
+
+
+def _photometric_config(options: dict[str, Any]) -> Any:
+    from las2.data.augmentation import PhotometricConfig
+
+    try:
+        return PhotometricConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in options.items()})
+    except TypeError as exc:
+        raise InputError(f"bad photometric options {options}: {exc}") from None
+
+
+class StageTransform:
+    """Per-sample transform of a stage: random crop to ``data.crop``; optional photometric augmentation of both
+    views (``data.augment.photometric``); for stage 2 the student views ``left_student``/``right_student`` are a
+    photometric perturbation of the (clean) crop (``data.perturb``, :class:`las2.data.augmentation.PhotometricConfig`
+    fields; ``data.perturb: {enabled: false}`` gives the student the clean views)."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.crop = (int(cfg.data.crop[0]), int(cfg.data.crop[1]))
+        aug = dict(cfg.data.augment)
+        photo = aug.pop("photometric", None)
+        if aug:
+            raise InputError(f"unknown data.augment option(s) {sorted(aug)}; known: photometric")
+        self.augment = _photometric_config(photo) if photo else None
+        perturb = dict(cfg.data.perturb)
+        enabled = bool(perturb.pop("enabled", True))
+        self.perturb = _photometric_config(perturb) if cfg.stage == 2 and enabled else None
+
+    def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+        from las2.data.augmentation import photometric, random_crop
+
+        sample = random_crop(sample, self.crop, rng)
+        if self.augment is not None:
+            sample = photometric(sample, rng, self.augment)
+        if self.perturb is not None:
+            student = photometric(sample, rng, self.perturb)
+            sample["left_student"], sample["right_student"] = student["left"], student["right"]
+        return sample
+
+
+def stage_transform(cfg: TrainConfig) -> StageTransform:
+    return StageTransform(cfg)
+
+
+def protocol_for(spec: dict[str, Any], max_disp: float) -> Any:
+    """The evaluation protocol of a validation spec (its ``protocol`` key, else a generic EPE/bad-X one)."""
+    from las2.eval.protocol import IMAGE_MEAN, Protocol, get_protocol
+
+    if spec.get("protocol"):
+        return get_protocol(str(spec["protocol"]), max_disp)
+    metrics = ("epe", "bad1.0", "bad3.0")
+    return Protocol(
+        str(spec.get("label") or spec["name"]),
+        str(spec["name"]),
+        metrics,
+        dict.fromkeys(metrics, IMAGE_MEAN),
+        max_disp=float(max_disp),
+    )

@@ -1,0 +1,82 @@
+"""The optimised inference copy reproduces the models (reference vectors) and leaves the original intact."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from las2.deploy.inference import InferenceOptions, optimize_for_inference
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {},
+        {"channels_last": False},
+        {"fast_correlation": "inplace"},
+        {"gemm_blocks": False, "fast_norm": False},
+        {"fast_correlation": None, "fast_upsample": False},
+    ],
+    ids=["all", "nchw", "corr-inplace", "no-gemm", "model-ops"],
+)
+def test_optimized_s_reproduces_reference(reference_s, overrides):
+    model, vectors = reference_s
+    fast = optimize_for_inference(model, **overrides)
+    left, right = vectors["left"].float(), vectors["right"].float()
+    with torch.inference_mode():
+        disp = fast(left, right)
+    assert disp.shape == vectors["test_disp"].shape
+    assert disp.dtype == torch.float32
+    assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3
+
+
+def test_optimized_infer_matches_model_infer(model_s):
+    fast = optimize_for_inference(model_s)
+    assert fast.counts["batchnorms_left"] == 0
+    assert fast.counts["gemm_blocks"] == 22
+    torch.manual_seed(1)
+    left, right = torch.rand(2, 3, 64, 256) * 255, torch.rand(2, 3, 64, 256) * 255
+    with torch.inference_mode():
+        ref_d, ref_c = model_s.infer(left, right)
+        disp, conf = fast.infer(left, right)
+        disp_fwd = fast(left, right)
+    assert (disp - ref_d).abs().max().item() <= 1e-3
+    assert (conf - ref_c).abs().max().item() <= 1e-4
+    assert torch.equal(disp, disp_fwd)
+
+
+def test_original_model_is_untouched(model_s):
+    before = {k: v.clone() for k, v in model_s.state_dict().items()}
+    optimize_for_inference(model_s)
+    after = model_s.state_dict()
+    assert before.keys() == after.keys()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+def test_inplace_transforms_the_given_model(randomize_bn):
+    import las2
+
+    torch.manual_seed(0)
+    model = randomize_bn(las2.create_model("las2-s"))
+    fast = optimize_for_inference(model, inplace=True)
+    assert fast.model is model
+    assert fast.counts["batchnorms_left"] == 0
+
+
+def test_inference_model_has_no_training_outputs(model_s):
+    fast = optimize_for_inference(model_s, InferenceOptions(gemm_blocks=False))
+    with pytest.raises(ValueError, match="test-mode"):
+        fast(torch.zeros(1, 3, 64, 256), torch.zeros(1, 3, 64, 256), test_mode=False)
+
+
+def test_bad_correlation_option(model_s):
+    with pytest.raises(ValueError, match="fast_correlation"):
+        optimize_for_inference(model_s, fast_correlation="unfold")
+
+
+def test_optimized_h_reproduces_reference(reference_h):
+    model, vectors = reference_h
+    fast = optimize_for_inference(model)
+    with torch.inference_mode():
+        disp = fast(vectors["left"].float(), vectors["right"].float())
+    assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3

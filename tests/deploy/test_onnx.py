@@ -1,0 +1,84 @@
+"""ONNX export of LAS2-S at small sizes, checked with onnxruntime; the OnnxMatcher API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("onnx")
+pytest.importorskip("onnxruntime")
+
+from las2.deploy.onnx import FP16_TOLERANCE, OnnxMatcher, compare_onnx, export_onnx  # noqa: E402
+from las2.deploy.sample import sample_pair  # noqa: E402
+from las2.errors import InputError  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dynamic_graph(model_s, tmp_path_factory):
+    """LAS2-S exported with symbolic batch/height/width (TorchScript exporter, opset 17: the quick one)."""
+    path = tmp_path_factory.mktemp("onnx") / "s_dynamic.onnx"
+    return export_onnx(model_s, path, 64, 256, dynamic=True, opset=17)
+
+
+@pytest.mark.parametrize("size", [(64, 256), (96, 320)])
+def test_dynamic_export_matches_pytorch_at_two_sizes(dynamic_graph, model_s, size):
+    left, right = sample_pair(*size)
+    check = compare_onnx(dynamic_graph, model_s, left, right)
+    assert check.disparity_max_abs <= 1e-3
+    assert check.confidence_max_abs <= 1e-4
+    assert (check.height, check.width) == size
+
+
+def test_dynamic_graph_runs_a_batch(dynamic_graph, model_s):
+    left, right = sample_pair(64, 192)
+    left2, right2 = np.concatenate([left, right]), np.concatenate([right, left])
+    disparity, confidence = OnnxMatcher(dynamic_graph).run(left2, right2)
+    assert disparity.shape == confidence.shape == (2, 1, 64, 192)
+    with torch.inference_mode():
+        ref, _ = model_s.infer(torch.from_numpy(left2), torch.from_numpy(right2))
+    assert np.abs(disparity - ref.numpy()).max() <= 1e-3
+
+
+def test_onnx_matcher_predict_matches_stereo_matcher(dynamic_graph, model_s):
+    import las2
+
+    left, right = sample_pair(70, 200)  # not multiples of 32: padded and cropped back
+    left_hwc, right_hwc = left[0].transpose(1, 2, 0), right[0].transpose(1, 2, 0)
+    result = OnnxMatcher(dynamic_graph, threads=1).predict(left_hwc, right_hwc)
+    expected = las2.StereoMatcher(model_s).predict(left_hwc, right_hwc)
+    assert result.disparity.shape == result.confidence.shape == (70, 200)
+    assert result.disparity.dtype == result.confidence.dtype == np.float32
+    assert np.abs(result.disparity - expected.disparity).max() <= 1e-3
+    assert np.abs(result.confidence - expected.confidence).max() <= 1e-4
+
+
+def test_fixed_graph_pads_smaller_inputs_and_rejects_larger(model_s, tmp_path):
+    pytest.importorskip("onnxscript")
+    path = export_onnx(model_s, tmp_path / "s_fp16.onnx", 64, 256, fp16=True)  # dynamo exporter, opset 18
+    matcher = OnnxMatcher(path)
+    assert matcher.fixed_size == (64, 256)
+    left, right = sample_pair(64, 256)
+    check = compare_onnx(path, model_s, left, right)
+    assert check.disparity_max_abs <= FP16_TOLERANCE  # fp16 graph vs fp32 PyTorch
+    small = matcher.predict(left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0))
+    assert small.disparity.shape == (50, 200) and np.isfinite(small.disparity).all()
+    big = np.zeros((96, 256, 3), dtype=np.uint8)
+    with pytest.raises(InputError, match="larger than the graph"):
+        matcher.predict(big, big)
+
+
+def test_export_rejects_bad_sizes_and_opsets(model_s, tmp_path):
+    with pytest.raises(InputError, match="multiples of 32"):
+        export_onnx(model_s, tmp_path / "x.onnx", 70, 256)
+    with pytest.raises(InputError, match="opset"):
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=13)
+    with pytest.raises(InputError, match="dynamic"):
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 128, dynamic=True)
+    with pytest.raises(InputError, match="fp16"):
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=17, fp16=True)
+
+
+def test_onnx_matcher_rejects_missing_file(tmp_path):
+    with pytest.raises(InputError, match="no such ONNX file"):
+        OnnxMatcher(tmp_path / "missing.onnx")

@@ -1,0 +1,92 @@
+"""Checkpoint files: atomic writes, weights_only loading, RNG round trip, exported weights."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from las2.errors import CheckpointError
+from las2.train import checkpoint as C
+
+
+def test_atomic_save_replaces_and_leaves_no_temp(tmp_path):
+    path = tmp_path / "last.pt"
+    C.save_atomic({"format": C.FORMAT, "version": 1, "x": torch.arange(3)}, path)
+    C.save_atomic({"format": C.FORMAT, "version": 1, "x": torch.arange(5)}, path)
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]
+    assert C.load_checkpoint(path)["x"].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_failed_write_keeps_the_old_file(tmp_path):
+    path = tmp_path / "last.pt"
+    C.save_atomic({"format": C.FORMAT, "version": 1, "x": 1}, path)
+
+    class Boom:
+        def __reduce__(self):
+            raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        C.save_atomic({"format": C.FORMAT, "bad": Boom()}, path)
+    assert C.load_checkpoint(path)["x"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]
+
+
+def test_load_rejects_other_files(tmp_path):
+    torch.save({"model": {}}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a las2 training checkpoint"):
+        C.load_checkpoint(tmp_path / "other.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot read"):
+        C.load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="not found"):
+        C.load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_rng_round_trip_through_a_weights_only_file(tmp_path):
+    torch.manual_seed(1)
+    np.random.seed(2)
+    random.seed(3)
+    np.random.normal()  # leave a cached Gaussian in numpy's state
+    state = C.capture_rng()
+    C.save_atomic({"format": C.FORMAT, "version": 1, "rng": [state]}, tmp_path / "r.pt")
+    expected = (torch.rand(3), np.random.rand(3), random.random(), np.random.normal())
+    torch.manual_seed(99)
+    np.random.seed(99)
+    random.seed(99)
+    C.restore_rng(C.load_checkpoint(tmp_path / "r.pt")["rng"][0])
+    got = (torch.rand(3), np.random.rand(3), random.random(), np.random.normal())
+    assert torch.equal(expected[0], got[0])
+    np.testing.assert_array_equal(expected[1], got[1])
+    assert expected[2] == got[2] and expected[3] == got[3]
+
+
+def test_prune_periodic(tmp_path):
+    for step in (10, 20, 30, 40):
+        (tmp_path / f"step-{step:08d}.pt").write_bytes(b"x")
+    C.prune_periodic(tmp_path, keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step-00000030.pt", "step-00000040.pt"]
+
+
+def test_exported_safetensors_load_into_create_model(tmp_path):
+    import las2
+
+    model = las2.create_model("las2-s")
+    with torch.no_grad():
+        next(model.parameters()).add_(1.0)
+    C.save_weights_atomic(model.state_dict(), tmp_path / "last.safetensors", {"model": "las2-s"})
+    again = las2.create_model("las2-s", weights=tmp_path / "last.safetensors")
+    for (k, a), (_, b) in zip(model.state_dict().items(), again.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    assert C.read_model_state(tmp_path / "last.safetensors").keys() == model.state_dict().keys()
+
+
+def test_periodic_link_keeps_its_content_when_last_is_replaced(tmp_path):
+    last = tmp_path / "last.pt"
+    C.save_atomic({"format": C.FORMAT, "version": 1, "step": 4}, last)
+    C.link_or_copy(last, tmp_path / "step-00000004.pt")
+    C.save_atomic({"format": C.FORMAT, "version": 1, "step": 5}, last)
+    assert C.load_checkpoint(tmp_path / "step-00000004.pt")["step"] == 4
+    assert C.load_checkpoint(last)["step"] == 5
