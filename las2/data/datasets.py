@@ -1159,7 +1159,24 @@ class KITTI2015Dataset(_KITTIBase):
     _left, _right, _occ, _noc, _calib_dir = "image_2", "image_3", "disp_occ_0", "disp_noc_0", "calib_cam_to_cam"
 
 
-class ETH3DDataset(StereoDataset):
+class _PfmCalibDataset(StereoDataset):
+    """Shared reading for ETH3D and Middlebury: ``disp0GT.pfm`` (inf = no GT), ``mask0nocc.png`` (255 =
+    non-occluded) and a ``calib.txt`` path in ``Record.extra["calib"]``."""
+
+    def _read_gt(self, rec: Record) -> tuple[np.ndarray, np.ndarray]:
+        return _read_pfm_gt(self.path(rec.gt), dense=False)
+
+    def _read_nonocc(self, rec: Record, valid: np.ndarray) -> np.ndarray | None:
+        if rec.nonocc is None:
+            return None
+        return (formats.read_mask_png(self.path(rec.nonocc)) == 255) & valid
+
+    def _calib(self, rec: Record) -> dict[str, Any] | None:
+        c = rec.extra.get("calib")
+        return formats.read_calib(self.path(c)) if c else None
+
+
+class ETH3DDataset(_PfmCalibDataset):
     """ETH3D low-res two-view: ``disp0GT.pfm`` (+inf = no GT), ``mask0nocc.png`` (255 = non-occluded).
 
     Args:
@@ -1202,20 +1219,8 @@ class ETH3DDataset(StereoDataset):
         self._warn_incomplete(missing, "im1.png")
         return recs
 
-    def _read_gt(self, rec: Record) -> tuple[np.ndarray, np.ndarray]:
-        return _read_pfm_gt(self.path(rec.gt), dense=False)
 
-    def _read_nonocc(self, rec: Record, valid: np.ndarray) -> np.ndarray | None:
-        if rec.nonocc is None:
-            return None
-        return (formats.read_mask_png(self.path(rec.nonocc)) == 255) & valid
-
-    def _calib(self, rec: Record) -> dict[str, Any] | None:
-        c = rec.extra.get("calib")
-        return formats.read_calib(self.path(c)) if c else None
-
-
-class MiddleburyDataset(StereoDataset):
+class MiddleburyDataset(_PfmCalibDataset):
     """Middlebury 2014 (MiddEval3) at F, H or Q resolution: ``disp0GT.pfm`` (+inf = no GT),
     ``mask0nocc.png`` (255 non-occluded, 128 occluded, 0 no GT), ``calib.txt`` in ``meta["calib"]``.
 
@@ -1261,18 +1266,6 @@ class MiddleburyDataset(StereoDataset):
                                scene=scene, extra={"calib": calib if calib in idx else None}))  # fmt: skip
         self._warn_incomplete(missing, "im1.png")
         return recs
-
-    def _read_gt(self, rec: Record) -> tuple[np.ndarray, np.ndarray]:
-        return _read_pfm_gt(self.path(rec.gt), dense=False)
-
-    def _read_nonocc(self, rec: Record, valid: np.ndarray) -> np.ndarray | None:
-        if rec.nonocc is None:
-            return None
-        return (formats.read_mask_png(self.path(rec.nonocc)) == 255) & valid
-
-    def _calib(self, rec: Record) -> dict[str, Any] | None:
-        c = rec.extra.get("calib")
-        return formats.read_calib(self.path(c)) if c else None
 
 
 class DrivingStereoWeatherDataset(StereoDataset):

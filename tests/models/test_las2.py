@@ -15,15 +15,6 @@ PARAMS = {"las2-s": 6_040_420, "las2-m": 10_385_044, "las2-l": 27_099_988}
 ENTRIES = {"las2-s": 336, "las2-m": 504, "las2-l": 728}
 
 
-def read_manifest(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
-    rows = {}
-    for line in path.read_text().splitlines()[1:]:
-        key, shape, dtype = line.split("\t")
-        dims = () if shape == "scalar" else tuple(int(s) for s in shape.split("x"))
-        rows[key] = (dims, dtype)
-    return rows
-
-
 @pytest.mark.parametrize("name", sorted(PARAMS))
 def test_parameter_counts(name: str) -> None:
     model = las2.create_model(name)
@@ -32,8 +23,8 @@ def test_parameter_counts(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(PARAMS))
-def test_state_dict_matches_official_manifest(name: str, shared_dir: Path) -> None:
-    manifest = read_manifest(shared_dir / "reference" / "las2" / f"keys_{name[-1]}.tsv")
+def test_state_dict_matches_official_manifest(name: str, shared_dir: Path, read_key_manifest) -> None:
+    manifest = read_key_manifest(shared_dir / "reference" / "las2" / f"keys_{name[-1]}.tsv")
     state = las2.create_model(name).state_dict()
     assert set(state) == set(manifest)
     for key, tensor in state.items():

@@ -19,15 +19,6 @@ H_PARAMS = 11_573_487
 H_ENTRIES = 540
 
 
-def read_manifest(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
-    rows = {}
-    for line in path.read_text().splitlines()[1:]:
-        key, shape, dtype = line.split("\t")
-        dims = () if shape == "scalar" else tuple(int(s) for s in shape.split("x"))
-        rows[key] = (dims, dtype)
-    return rows
-
-
 def _images(h: int, w: int, seed: int = 0, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     left = torch.rand(batch, 3, h, w, generator=g) * 255
@@ -46,8 +37,8 @@ def tiny_h() -> LAS2H:
 # --- keys ------------------------------------------------------------------------------------------------------
 
 
-def test_h_state_dict_matches_official_manifest(shared_dir: Path) -> None:
-    manifest = read_manifest(shared_dir / "reference" / "las2" / "keys_h.tsv")
+def test_h_state_dict_matches_official_manifest(shared_dir: Path, read_key_manifest) -> None:
+    manifest = read_key_manifest(shared_dir / "reference" / "las2" / "keys_h.tsv")
     model = las2.create_model("las2-h")
     state = model.state_dict()
     assert len(state) == len(manifest) == H_ENTRIES
