@@ -30,10 +30,22 @@ from pathlib import Path
 from typing import Any
 
 _OFF: dict[str, Any] = dict(
-    fold_bn=False, gemm_blocks=False, fast_norm=False, channels_last=False, fast_correlation=None, fast_upsample=False
+    fold_bn=False,
+    gemm_blocks=False,
+    fast_norm=False,
+    gemm_1x1=False,
+    channels_last=False,
+    fast_correlation=None,
+    fast_upsample=False,
 )  # reuse_buffers stays on: it only matters together with gemm_blocks
 _ALL: dict[str, Any] = dict(
-    fold_bn=True, gemm_blocks=True, fast_norm=True, channels_last=True, fast_correlation="band", fast_upsample=True
+    fold_bn=True,
+    gemm_blocks=True,
+    fast_norm=True,
+    gemm_1x1=True,
+    channels_last=True,
+    fast_correlation="band",
+    fast_upsample=True,
 )
 
 
@@ -44,27 +56,41 @@ def _cumulative(*names: str) -> dict[str, Any]:
     return options
 
 
-_STEPS = ("fold_bn", "channels_last", "gemm_blocks", "fast_norm", "fast_correlation", "fast_upsample")
+_STEPS = (
+    "fold_bn",
+    "channels_last",
+    "gemm_blocks",
+    "fast_norm",
+    "gemm_1x1",
+    "fast_correlation",
+    "fast_upsample",
+)
 
 # name → (description, options for optimize_for_inference; None: not an InferenceModel). The "+" rows are
 # cumulative (each adds one change to the row above); the rows after "optimized" are ablations of it.
 VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "eager": ("original model, torch.no_grad", None),
     "inference_mode": ("original model, torch.inference_mode", None),
-    **{
-        step: (f"+ {step}", _cumulative(*_STEPS[: i + 1]))
-        for i, step in enumerate(_STEPS[:-1])
-    },
+    **{step: (f"+ {step}", _cumulative(*_STEPS[: i + 1])) for i, step in enumerate(_STEPS[:-1])},
     "optimized": ("+ fast_upsample (all optimisations)", dict(_ALL)),
     "optimized_nchw": ("all but channels_last", {**_ALL, "channels_last": False}),
     "no_gemm_blocks": ("all but gemm_blocks", {**_ALL, "gemm_blocks": False}),
     "no_reuse_buffers": ("all but the reused GEMM workspace", {**_ALL, "reuse_buffers": False}),
+    "no_gemm_1x1": ("all but gemm_1x1", {**_ALL, "gemm_1x1": False}),
+    "no_fast_norm": ("all but fast_norm", {**_ALL, "fast_norm": False}),
     "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
-    "onnxruntime": ("onnxruntime, BN-folded fp32 graph", None),
+    "onnxruntime": ("onnxruntime 2 threads, fp32 graph of las2 export", None),
 }
+ONNX_EXPORTER = "auto"  # set from --onnx-exporter
 DEFAULT_VARIANTS = [
-    "eager", "inference_mode", *_STEPS[:-1], "optimized", "optimized_nchw", "no_gemm_blocks", "onnxruntime"
+    "eager",
+    "inference_mode",
+    *_STEPS[:-1],
+    "optimized",
+    "optimized_nchw",
+    "no_gemm_blocks",
+    "onnxruntime",
 ]
 
 
@@ -72,19 +98,23 @@ def model_name(short: str) -> str:
     return short if short.startswith("las2-") else f"las2-{short}"
 
 
-def build_runner(variant: str, model: Any, height: int, width: int, threads: int, tmp: Path) -> Callable[[], Any]:
+def build_runner(
+    variant: str, model: Any, height: int, width: int, threads: int, tmp: Path
+) -> Callable[[], Any]:
     """A zero-argument callable running one inference of ``variant``."""
     import torch
 
     left = torch.rand(1, 3, height, width) * 255
     right = torch.rand(1, 3, height, width) * 255
     if variant == "eager":
+
         def run_eager() -> Any:
             with torch.no_grad():
                 return model(left, right, test_mode=True)
 
         return run_eager
     if variant == "inference_mode":
+
         def run_inference_mode() -> Any:
             with torch.inference_mode():
                 return model(left, right, test_mode=True)
@@ -93,7 +123,7 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
     if variant == "onnxruntime":
         from las2.deploy.onnx import OnnxMatcher, export_onnx
 
-        path = export_onnx(model, tmp / f"{id(model)}.onnx", height, width)
+        path = export_onnx(model, tmp / f"{id(model)}.onnx", height, width, exporter=ONNX_EXPORTER)
         session = OnnxMatcher(path, threads=threads)
         left_np, right_np = left.numpy(), right.numpy()
         return lambda: session.run(left_np, right_np)
@@ -166,8 +196,10 @@ with torch.inference_mode():
     for _ in range(2):
         model.infer(left, right)
 peak = rss()["VmHWM"]
-print(json.dumps({"baseline_import_las2_mb": base, "after_import_torch_mb": after_torch, "peak_mb": peak,
-                  "delta_over_import_las2_mb": peak - base, "delta_over_import_torch_mb": peak - after_torch}))
+print(json.dumps({
+    "baseline_import_las2_mb": base, "after_import_torch_mb": after_torch, "peak_mb": peak,
+    "delta_over_import_las2_mb": peak - base, "delta_over_import_torch_mb": peak - after_torch,
+}))
 """
 
 
@@ -183,7 +215,9 @@ def measure_memory(name: str, variant: str, height: int, width: int, threads: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--models", nargs="+", default=None, help="s m l h (default: all registered)")
     parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=sorted(VARIANTS))
     parser.add_argument("--height", type=int, default=384)
@@ -193,8 +227,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--memory", action="store_true", help="measure peak RSS instead of latency")
+    parser.add_argument(
+        "--onnx-exporter",
+        default="auto",
+        choices=("auto", "dynamo", "torchscript"),
+        help="for the onnxruntime row",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     args = parser.parse_args(argv)
+    global ONNX_EXPORTER
+    ONNX_EXPORTER = args.onnx_exporter
 
     import las2
 
@@ -202,14 +244,18 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {}
     if args.memory:
         print(f"peak RSS of two inferences at {args.height}x{args.width}, fresh process per row (MB)")
-        print("| model | variant | import las2 RSS | + import torch | peak | peak − import las2 | peak − import torch |")
+        print(
+            "| model | variant | import las2 RSS | + import torch | peak | peak − import las2 "
+            "| peak − import torch |"
+        )
         print("|---|---|---:|---:|---:|---:|---:|")
         for name in names:
             for variant in ("original", "optimized"):
                 r = measure_memory(name, variant, args.height, args.width, args.threads)
                 results[f"{name}/{variant}"] = r
                 print(
-                    f"| {name} | {variant} | {r['baseline_import_las2_mb']:.0f} | {r['after_import_torch_mb']:.0f} "
+                    f"| {name} | {variant} | {r['baseline_import_las2_mb']:.0f} "
+                    f"| {r['after_import_torch_mb']:.0f} "
                     f"| {r['peak_mb']:.0f} | {r['delta_over_import_las2_mb']:.0f} "
                     f"| {r['delta_over_import_torch_mb']:.0f} |",
                     flush=True,
@@ -223,15 +269,22 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|---:|---:|---:|")
         for name in names:
             r = time_variants(
-                name, args.variants, args.height, args.width, args.threads, args.rounds, args.runs, args.warmup
+                name,
+                args.variants,
+                args.height,
+                args.width,
+                args.threads,
+                args.rounds,
+                args.runs,
+                args.warmup,
             )
             results[name] = r
             ref = r.get("eager", {}).get("median_of_medians")
             for v, stats in r.items():
                 speedup = f"{ref / stats['median_of_medians']:.2f}x" if ref else "–"
                 print(
-                    f"| {name} | {v} | {VARIANTS[v][0]} | {stats['median_of_medians']:.0f} | {stats['min']:.0f} "
-                    f"| {speedup} |",
+                    f"| {name} | {v} | {VARIANTS[v][0]} | {stats['median_of_medians']:.0f} "
+                    f"| {stats['min']:.0f} | {speedup} |",
                     flush=True,
                 )
     if args.json:

@@ -80,6 +80,9 @@ class StereoMatcher:
         iters: refinement iterations for LAS2-H (default 4); must be ≥ 1. Ignored by feed-forward models.
         amp: ``None`` (fp32), ``"bf16"`` or ``"fp16"`` autocast.
         threads: CPU threads for torch (``torch.set_num_threads``), or None to leave as is.
+        optimize: run an inference-only copy of the model (BatchNorm folded, channels-last, GEMM blocks; see
+            :func:`las2.deploy.inference.optimize_for_inference`): 1.5–2.5× faster on the CPU, outputs within
+            1e-4 px of the reference model.
     """
 
     def __init__(
@@ -90,6 +93,7 @@ class StereoMatcher:
         iters: int | None = None,
         amp: str | None = None,
         threads: int | None = None,
+        optimize: bool = False,
     ) -> None:
         import torch
 
@@ -122,6 +126,10 @@ class StereoMatcher:
             self.model = create_model(self.model_name, weights=weights)
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
+            if optimize:
+                from las2.deploy.inference import optimize_for_inference
+
+                self.model = optimize_for_inference(self.model, inplace=True)
 
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"

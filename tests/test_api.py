@@ -160,3 +160,16 @@ def test_import_is_light() -> None:
     code = "import sys, las2; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_optimized_matcher_matches_reference(pair) -> None:
+    torch.manual_seed(0)
+    model = las2.create_model("las2-s")
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    reference = las2.StereoMatcher(model, device="cpu")
+    fast_model = las2.create_model("las2-s", weights=state)
+    fast = las2.StereoMatcher(fast_model, device="cpu", optimize=True)
+    left, right = pair
+    a, b = reference.predict(left, right), fast.predict(left, right)
+    np.testing.assert_allclose(b.disparity, a.disparity, atol=1e-3)
+    np.testing.assert_allclose(b.confidence, a.confidence, atol=1e-3)

@@ -28,6 +28,11 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
     parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (default: auto)")
     parser.add_argument("--iters", type=int, default=None, help="LAS2-H refinement iterations (default 4)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch (default: torch's choice)")
+    parser.add_argument(
+        "--optimize",
+        action="store_true",
+        help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px)",
+    )
 
 
 def build_matcher(args: argparse.Namespace):
@@ -42,7 +47,14 @@ def build_matcher(args: argparse.Namespace):
         return OnnxMatcher(onnx_path, threads=args.threads)
     model = args.model or default_model()
     weights = None if args.weights in ("random", "none") else args.weights
-    return StereoMatcher(model, weights=weights, device=args.device, iters=args.iters, threads=args.threads)
+    return StereoMatcher(
+        model,
+        weights=weights,
+        device=args.device,
+        iters=args.iters,
+        threads=args.threads,
+        optimize=getattr(args, "optimize", False),
+    )
 
 
 def _expand(spec: str) -> list[Path]:

@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weights",
         default="default",
-        help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or 'random'",
+        help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or "
+        "'random'",
     )
     parser.add_argument("-o", "--output", required=True, type=Path, help="output .onnx file")
     parser.add_argument("--height", type=int, default=384, help="input height, multiple of 32 (default 384)")
@@ -39,11 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dynamic",
         action="store_true",
-        help="symbolic batch/height/width (height 64..4096, width 192..8192, multiples of 32); --height/--width "
-        "then give the traced and checked size",
+        help="symbolic batch/height/width (height 64..4096, width 192..8192, multiples of 32); "
+        "--height/--width then give the traced and checked size",
     )
     parser.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18; 17 for TensorRT 8.x)")
-    parser.add_argument("--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)")
+    parser.add_argument(
+        "--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)"
+    )
     parser.add_argument("--iters", type=int, default=None, help="LAS2-H GRU iterations baked in (default 4)")
     parser.add_argument(
         "--exporter",
@@ -54,7 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--left", default=None, help="left image of the check pair (default: embedded pair)")
     parser.add_argument("--right", default=None, help="right image of the check pair")
     parser.add_argument(
-        "--tolerance", type=float, default=None, help="max abs disparity difference in px (default 1e-3; fp16: 1)"
+        "--tolerance",
+        type=float,
+        default=None,
+        help="max abs disparity difference in px (default 1e-3; fp16: 1)",
     )
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch and onnxruntime")
 
@@ -63,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from las2.api import StereoMatcher
-    from las2.deploy.onnx import FP16_TOLERANCE, FP32_TOLERANCE, DYNAMIC_WIDTH, compare_onnx, export_onnx
+    from las2.deploy.onnx import DYNAMIC_WIDTH, FP16_TOLERANCE, FP32_TOLERANCE, compare_onnx, export_onnx
     from las2.deploy.sample import sample_pair
     from las2.errors import InputError, Las2Error
     from las2.models.registry import canonical_name
@@ -84,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
     matcher = StereoMatcher(name, weights=weights, device="cpu")
     model = matcher.model
     iters = args.iters
-    tolerance = args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
+    tolerance = (
+        args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
+    )
     sizes = [(args.height, args.width)]
     if args.dynamic:  # a second, different size proves the graph is really dynamic
         sizes.append((args.height + 64, max(DYNAMIC_WIDTH[0], args.width - 64)))
@@ -119,8 +127,8 @@ def run(args: argparse.Namespace) -> int:
             )
             if not check.passed(tolerance):
                 raise Las2Error(
-                    f"the ONNX graph differs from PyTorch by {check.disparity_max_abs:.3g} px at {height}x{width} "
-                    f"(tolerance {tolerance:g} px); {args.output} was not written"
+                    f"the ONNX graph differs from PyTorch by {check.disparity_max_abs:.3g} px at "
+                    f"{height}x{width} (tolerance {tolerance:g} px); {args.output} was not written"
                 )
         size_mb = tmp.stat().st_size / 1e6
     print(f"wrote {args.output} ({size_mb:.1f} MB)", file=sys.stderr)

@@ -28,12 +28,13 @@ def all_pairs_correlation(left: Tensor, right: Tensor) -> Tensor:
         B×h×w×w volume (last axis: right column v).
     """
     channels = left.shape[1]
-    return torch.einsum("bcyx,bcyv->byxv", left, right) / channels
+    return torch.matmul(left.permute(0, 2, 3, 1), right.permute(0, 2, 1, 3)) / channels
 
 
 def _pool_pairs(volume: Tensor) -> Tensor:
     """Average adjacent pairs along the last axis: N×C×1×n → N×C×1×⌊n/2⌋ (avg_pool2d kernel and stride [1, 2])."""
-    return F.avg_pool2d(volume, kernel_size=(1, 2), stride=(1, 2))
+    n = volume.shape[-1] // 2 * 2
+    return (volume[..., 0:n:2] + volume[..., 1:n:2]) * 0.5
 
 
 def _sample(volume: Tensor, positions: Tensor) -> Tensor:

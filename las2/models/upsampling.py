@@ -19,7 +19,7 @@ def disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
         (disparity B×1×h×w in quarter-resolution pixels, in [0, D−1]; probabilities B×D×h×w).
     """
     prob = torch.softmax(logits, dim=1)
-    values = torch.arange(logits.shape[1], dtype=prob.dtype, device=prob.device).view(1, -1, 1, 1)
+    values = torch.arange(logits.shape[1], device=prob.device).to(prob.dtype).view(1, -1, 1, 1)
     return torch.sum(prob * values, dim=1, keepdim=True), prob
 
 
@@ -36,7 +36,7 @@ def softmax_confidence(prob: Tensor, disparity: Tensor, radius: float = 1.0) -> 
     Returns:
         B×1×h×w confidence in [0, 1].
     """
-    values = torch.arange(prob.shape[1], dtype=prob.dtype, device=prob.device).view(1, -1, 1, 1)
+    values = torch.arange(prob.shape[1], device=prob.device).to(prob.dtype).view(1, -1, 1, 1)
     near = (values - disparity).abs() <= radius
     return (prob * near.to(prob.dtype)).sum(dim=1, keepdim=True).clamp(0.0, 1.0)
 

@@ -39,8 +39,9 @@ def model_s() -> nn.Module:
 @pytest.fixture(scope="session")
 def reference_s(shared_dir):
     """(LAS2-S with the reference random weights, vectors dict) from ``shared/reference/las2``."""
-    import las2
     from safetensors.torch import load_file
+
+    import las2
 
     ref = shared_dir / "reference" / "las2"
     weights, vectors = ref / "las2_s_random.safetensors", ref / "vectors_s.safetensors"
@@ -52,8 +53,9 @@ def reference_s(shared_dir):
 @pytest.fixture(scope="session")
 def reference_h(shared_dir):
     """(LAS2-H with the reference random weights, vectors dict), skipped if H or the files are missing."""
-    import las2
     from safetensors.torch import load_file
+
+    import las2
 
     if "las2-h" not in las2.list_models():
         pytest.skip("las2-h is not registered")

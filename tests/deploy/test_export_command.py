@@ -1,4 +1,4 @@
-"""``las2 export``: the default (dynamo, opset 18) export of a fixed-size graph, checked as part of the command."""
+"""``las2 export``: the default export (dynamo, opset 18) of a fixed-size graph, checked by the command."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ pytest.importorskip("onnxscript")
 pytest.importorskip("onnxruntime")
 
 from las2.commands import export  # noqa: E402
-from las2.errors import InputError  # noqa: E402
+from las2.errors import InputError, Las2Error  # noqa: E402
 
 
 def parse(*argv: str) -> argparse.Namespace:
@@ -27,7 +27,9 @@ def test_export_command_writes_a_checked_graph(tmp_path, capsys, shared_dir):
     if not weights.is_file():
         pytest.skip(f"{weights} not found")
     out = tmp_path / "s.onnx"
-    args = parse("--model", "las2-s", "--weights", str(weights), "--height", "64", "--width", "256", "-o", str(out))
+    args = parse(
+        "--model", "las2-s", "--weights", str(weights), "--height", "64", "--width", "256", "-o", str(out)
+    )
     assert export.run(args) == 0
     err = capsys.readouterr().err
     assert "check 64x256" in err and "-> ok" in err
@@ -40,9 +42,23 @@ def test_export_command_writes_a_checked_graph(tmp_path, capsys, shared_dir):
 
 def test_export_command_fails_without_writing_when_check_fails(tmp_path):
     out = tmp_path / "s.onnx"
-    args = parse("--model", "las2-s", "--weights", "random", "--height", "64", "--width", "192", "-o", str(out),
-                 "--opset", "17", "--tolerance", "-1")
-    with pytest.raises(Exception, match="was not written"):
+    args = parse(
+        "--model",
+        "las2-s",
+        "--weights",
+        "random",
+        "--height",
+        "64",
+        "--width",
+        "192",
+        "-o",
+        str(out),
+        "--opset",
+        "17",
+        "--tolerance",
+        "-1",
+    )
+    with pytest.raises(Las2Error, match="was not written"):
         export.run(args)
     assert not out.exists()
 

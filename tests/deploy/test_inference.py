@@ -77,6 +77,13 @@ def test_bad_correlation_option(model_s):
 def test_optimized_h_reproduces_reference(reference_h):
     model, vectors = reference_h
     fast = optimize_for_inference(model)
+    left, right = vectors["left"].float(), vectors["right"].float()
     with torch.inference_mode():
-        disp = fast(vectors["left"].float(), vectors["right"].float())
-    assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3
+        disp = fast(left, right)
+        assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3
+        # fewer iterations, through infer, on a crop
+        crop_l, crop_r = left[..., :128, :256], right[..., :128, :256]
+        ref_d, ref_c = model.infer(crop_l, crop_r, iters=2)
+        d, c = fast.infer(crop_l, crop_r, iters=2)
+    assert (d - ref_d).abs().max().item() <= 1e-3
+    assert (c - ref_c).abs().max().item() <= 1e-4

@@ -61,7 +61,9 @@ def test_fixed_graph_pads_smaller_inputs_and_rejects_larger(model_s, tmp_path):
     left, right = sample_pair(64, 256)
     check = compare_onnx(path, model_s, left, right)
     assert check.disparity_max_abs <= FP16_TOLERANCE  # fp16 graph vs fp32 PyTorch
-    small = matcher.predict(left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0))
+    small = matcher.predict(
+        left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0)
+    )
     assert small.disparity.shape == (50, 200) and np.isfinite(small.disparity).all()
     big = np.zeros((96, 256, 3), dtype=np.uint8)
     with pytest.raises(InputError, match="larger than the graph"):
@@ -76,7 +78,16 @@ def test_export_rejects_bad_sizes_and_opsets(model_s, tmp_path):
     with pytest.raises(InputError, match="dynamic"):
         export_onnx(model_s, tmp_path / "x.onnx", 64, 128, dynamic=True)
     with pytest.raises(InputError, match="fp16"):
-        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=17, fp16=True)
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=17, fp16=True, graph_ops=False)
+
+
+def test_fp16_export_of_h_is_refused_with_advice(tmp_path):
+    import las2
+
+    if "las2-h" not in las2.list_models():
+        pytest.skip("las2-h is not registered")
+    with pytest.raises(InputError, match="trtexec --fp16"):
+        export_onnx(las2.create_model("las2-h"), tmp_path / "h.onnx", 64, 256, fp16=True)
 
 
 def test_onnx_matcher_rejects_missing_file(tmp_path):

@@ -1,0 +1,243 @@
+"""Inference-only replacements for LAS2 building blocks, built from trained modules.
+
+Each class here is constructed from a trained module (in eval mode) and computes the same function with fewer
+memory passes on the CPU. They hold copies of the weights (as buffers: they are not trainable) and work on
+tensors in any memory format, fastest with ``torch.channels_last``: a channels-last B×C×H×W tensor is a
+row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, without a copy.
+
+- :class:`GemmFasterNetBlock`: FasterNet block as two GEMMs: BatchNorm and bias folded into the first, GELU in
+  place, the residual accumulated by the second; temporaries in a reused :class:`Workspace`.
+- :class:`GemmConv1x1`: any other 1×1 convolution as one GEMM.
+- :class:`ReplicatePadConv`: a replicate-padded convolution as pad + convolution, both channels-last.
+- :class:`FastInstanceNorm`: instance normalisation by column reductions over the pixel rows, keeping the
+  memory format of its input.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from las2.deploy.fuse import fold_conv_bn
+
+
+def as_rows(x: Tensor) -> Tensor:
+    """View B×C×H×W as the (B·H·W)×C matrix of its pixels (a view for channels-last input, else a copy)."""
+    return x.permute(0, 2, 3, 1).reshape(-1, x.shape[1])
+
+
+def from_rows(rows: Tensor, batch: int, height: int, width: int) -> Tensor:
+    """Inverse of :func:`as_rows`: (B·H·W)×C rows → B×C×H×W in channels-last memory format (a view)."""
+    return rows.view(batch, height, width, rows.shape[1]).permute(0, 3, 1, 2)
+
+
+# Temporaries smaller than this (elements) are allocated normally: the allocator serves them from its own
+# free lists without page faults, and a fresh buffer measured as fast or faster.
+WORKSPACE_MIN_ELEMENTS = 1 << 20
+
+
+class Workspace:
+    """Scratch memory reused by consecutive layers of one model (one buffer per thread and slot).
+
+    Large temporaries that die inside a layer (a FasterNet block's hidden activations, up to 9×H/4×W/4×4r
+    floats) are written into a kept buffer instead of fresh allocations: a fresh multi-megabyte allocation
+    costs page faults on every call, because the allocator hands such blocks back to the OS when freed.
+    Layers run one after another, so one buffer per slot is enough; buffers are per thread, so a model may be
+    called from several threads at once.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def get(self, slot: str, rows: int, cols: int, like: Tensor) -> Tensor:
+        """A rows×cols uninitialised tensor (``like``'s dtype and device) backed by the slot's buffer."""
+        buffers = self._local.__dict__.setdefault("buffers", {})
+        key = (slot, like.dtype, like.device)
+        buffer = buffers.get(key)
+        if buffer is None or buffer.numel() < rows * cols:
+            buffer = torch.empty(rows * cols, dtype=like.dtype, device=like.device)
+            buffers[key] = buffer
+        return buffer[: rows * cols].view(rows, cols)
+
+    def ones(self, rows: int, like: Tensor) -> Tensor:
+        """A rows×1 tensor of ones (kept, so it is filled once per size)."""
+        cache = self._local.__dict__.setdefault("ones", {})
+        key = (like.dtype, like.device)
+        ones = cache.get(key)
+        if ones is None or ones.shape[0] < rows:
+            ones = torch.ones(rows, 1, dtype=like.dtype, device=like.device)
+            cache[key] = ones
+        return ones[:rows]
+
+    def clear(self) -> None:
+        """Release this thread's buffers."""
+        self._local.__dict__.pop("buffers", None)
+        self._local.__dict__.pop("ones", None)
+
+    def __deepcopy__(self, memo: dict) -> Workspace:
+        return Workspace()  # buffers are scratch: a copy starts empty
+
+
+class GemmFasterNetBlock(nn.Module):
+    """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1), computed as two GEMMs on the pixel matrix.
+
+    Built from a trained ``las2.models.layers.FasterNetBlock`` (``spatial_mixing.partial_conv3`` then
+    ``mlp = [Conv1×1, BN, GELU, Conv1×1]``). The BatchNorm is folded into W1 and b1, and the bias rides in the
+    first GEMM as an extra input column of ones (no separate broadcast pass); GELU runs in place; the
+    residual is the accumulator of the second GEMM. With a :class:`Workspace` the concatenated input and the
+    hidden activations live in reused buffers when they have at least ``min_workspace_elements`` elements.
+    Input and output B×dim×H×W (output channels-last). Exact up to float summation order (≈1e-6 relative).
+    """
+
+    def __init__(
+        self,
+        block: nn.Module,
+        workspace: Workspace | None = None,
+        min_workspace_elements: int = WORKSPACE_MIN_ELEMENTS,
+    ) -> None:
+        super().__init__()
+        self.min_workspace_elements = int(min_workspace_elements)
+        mixing = block.spatial_mixing
+        conv1, bn, act, conv2 = block.mlp
+        if not isinstance(act, nn.GELU) or act.approximate != "none":
+            raise ValueError(
+                "GemmFasterNetBlock expects an exact (erf) GELU between the two 1×1 convolutions"
+            )
+        self.workspace = workspace
+        self.dim_conv = int(mixing.dim_conv)
+        self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
+        self.pconv.weight = nn.Parameter(mixing.partial_conv3.weight.detach().clone(), requires_grad=False)
+        first = nn.Conv2d(conv1.in_channels, conv1.out_channels, 1, bias=False)
+        first.weight = nn.Parameter(conv1.weight.detach().clone(), requires_grad=False)
+        if isinstance(bn, nn.BatchNorm2d):
+            fold_conv_bn(first, bn)
+        w1 = first.weight.detach()[:, :, 0, 0]  # hidden × dim, input order [PConv(x₁), x₂]
+        bias = first.bias.detach() if first.bias is not None else torch.zeros(w1.shape[0])
+        self.register_buffer(
+            "w1_aug_t", torch.cat([w1.t(), bias[None]], dim=0).contiguous()
+        )  # (dim+1)×hidden
+        self.register_buffer("w2_t", conv2.weight.detach()[:, :, 0, 0].t().contiguous())  # hidden × dim
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, d, h, w = x.shape
+        c = self.dim_conv
+        n = b * h * w
+        rows = as_rows(x)
+        mixed = as_rows(self.pconv(x[:, :c]))
+        hidden_dim = self.w1_aug_t.shape[1]
+        plain = (
+            self.workspace is None
+            or n * hidden_dim < self.min_workspace_elements
+            or x.dtype != self.w1_aug_t.dtype
+            or torch.is_autocast_enabled(x.device.type)
+        )
+        if plain:
+            ones = rows.new_ones(n, 1)
+            hidden = torch.mm(torch.cat([mixed, rows[:, c:], ones], dim=1), self.w1_aug_t.to(x.dtype))
+            return from_rows(torch.addmm(rows, F.gelu(hidden), self.w2_t.to(x.dtype)), b, h, w)
+        inputs = self.workspace.get("inputs", n, d + 1, x)
+        torch.cat([mixed, rows[:, c:], self.workspace.ones(n, x)], dim=1, out=inputs)
+        hidden = self.workspace.get("hidden", n, hidden_dim, x)
+        torch.mm(inputs, self.w1_aug_t, out=hidden)
+        torch.ops.aten.gelu_(hidden)
+        return from_rows(torch.addmm(rows, hidden, self.w2_t), b, h, w)
+
+
+class GemmConv1x1(nn.Module):
+    """A 1×1, stride-1, ungrouped convolution as one GEMM on the pixel rows (bias added by the GEMM).
+
+    Built from a trained ``nn.Conv2d``. Input B×C_in×H×W (any format; channels-last avoids a copy), output
+    B×C_out×H×W channels-last. Same function as the convolution.
+    """
+
+    def __init__(self, conv: nn.Conv2d) -> None:
+        super().__init__()
+        if not is_pointwise(conv):
+            raise ValueError("GemmConv1x1 needs a 1×1, stride-1, ungrouped, unpadded Conv2d")
+        self.register_buffer("weight_t", conv.weight.detach()[:, :, 0, 0].t().contiguous())  # C_in × C_out
+        bias = conv.bias.detach().clone() if conv.bias is not None else None
+        self.register_buffer("bias", bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, _, h, w = x.shape
+        rows = as_rows(x)
+        weight = self.weight_t.to(rows.dtype)
+        if self.bias is None:
+            out = torch.mm(rows, weight)
+        else:
+            out = torch.addmm(self.bias.to(rows.dtype), rows, weight)
+        return from_rows(out, b, h, w)
+
+
+def is_pointwise(conv: nn.Module) -> bool:
+    """True for a plain 1×1 ``nn.Conv2d`` (stride 1, no padding, no dilation, one group)."""
+    return (
+        type(conv) is nn.Conv2d
+        and tuple(conv.kernel_size) == (1, 1)
+        and tuple(conv.stride) == (1, 1)
+        and tuple(conv.dilation) == (1, 1)
+        and conv.groups == 1
+        and (conv.padding == "valid" or tuple(conv.padding) == (0, 0))
+    )
+
+
+class ReplicatePadConv(nn.Module):
+    """A ``padding_mode="replicate"`` convolution as an explicit replicate pad then an unpadded convolution.
+
+    The pad output is put back into the input's memory format, so the convolution runs on the fast
+    channels-last path instead of a plain-layout fallback. Same function as the original convolution.
+    """
+
+    def __init__(self, conv: nn.Conv2d) -> None:
+        super().__init__()
+        if conv.padding_mode != "replicate" or isinstance(conv.padding, str):
+            raise ValueError(
+                "ReplicatePadConv needs a Conv2d with padding_mode='replicate' and numeric padding"
+            )
+        ph, pw = conv.padding
+        self.pads = (pw, pw, ph, ph)
+        self.conv = nn.Conv2d(
+            conv.in_channels,
+            conv.out_channels,
+            conv.kernel_size,
+            conv.stride,
+            0,
+            conv.dilation,
+            conv.groups,
+            bias=conv.bias is not None,
+        )
+        self.conv.load_state_dict(conv.state_dict())
+
+    def forward(self, x: Tensor) -> Tensor:
+        channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        padded = F.pad(x, self.pads, mode="replicate")
+        if channels_last:
+            padded = padded.contiguous(memory_format=torch.channels_last)
+        return self.conv(padded)
+
+
+class FastInstanceNorm(nn.Module):
+    """(x − mean) / √(var + eps) per sample and channel over H×W (biased variance), keeping x's memory format.
+
+    Same function as ``nn.InstanceNorm2d(affine=False, track_running_stats=False)``. Input/output B×C×H×W.
+    Channels-last input is treated as B×(H·W)×C pixel rows: two passes (mean, then centred square mean) of
+    column reductions, which measured ~2.5× faster than ``var_mean`` over the strided spatial axes.
+    """
+
+    def __init__(self, eps: float = 1e-5) -> None:
+        super().__init__()
+        self.eps = float(eps)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, c, h, w = x.shape
+        if not x.is_contiguous(memory_format=torch.channels_last) or x.is_contiguous():
+            var, mean = torch.var_mean(x, dim=(2, 3), unbiased=False, keepdim=True)
+            return (x - mean) * torch.rsqrt(var + self.eps)
+        pixels = x.permute(0, 2, 3, 1).reshape(b, h * w, c)  # a view
+        centred = pixels - pixels.mean(dim=1, keepdim=True)
+        var = torch.mean(centred * centred, dim=1, keepdim=True)
+        centred.mul_(torch.rsqrt(var + self.eps))
+        return centred.view(b, h, w, c).permute(0, 3, 1, 2)

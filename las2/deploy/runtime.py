@@ -1,0 +1,103 @@
+"""Run-time settings for inference: threads, mixed precision, ``torch.compile`` and GPU fp32 precision.
+
+- :func:`set_threads`: intra-op threads (``torch.set_num_threads``); on a CPU shared with other work, use at
+  most the number of physical cores you own.
+- :func:`autocast`: ``torch.autocast`` for ``"bf16"`` (CPU or CUDA) or ``"fp16"`` (CUDA); ``None`` is fp32.
+  LAS2's softmaxes and the context upsampling run in float32 under autocast (autocast's own policy plus the
+  explicit ``.float()`` before upsampling), so the disparity output is float32.
+- :func:`compile_model`: ``torch.compile`` of ``forward`` and ``infer`` (inductor; needs a C++ compiler on the
+  CPU, Triton on CUDA).
+- :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
+  the CPU on Ampere and newer GPUs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+from las2.errors import InputError
+
+AMP_DTYPES = ("bf16", "fp16")
+
+
+def set_threads(threads: int | None) -> int:
+    """Set torch's intra-op thread count (None: leave it) and return the count in effect."""
+    import torch
+
+    if threads is not None:
+        if int(threads) < 1:
+            raise InputError(f"threads must be at least 1, got {threads}")
+        torch.set_num_threads(int(threads))
+    return torch.get_num_threads()
+
+
+def autocast(device: str, amp: str | None) -> contextlib.AbstractContextManager[Any]:
+    """Context manager for mixed-precision inference on ``device`` ("cpu", "cuda", "cuda:1", ...).
+
+    Args:
+        amp: None (fp32, no autocast), "bf16" or "fp16" (fp16 only on CUDA: CPU fp16 convolutions are slow).
+    """
+    import torch
+
+    if amp is None or amp == "none":
+        return contextlib.nullcontext()
+    if amp not in AMP_DTYPES:
+        raise InputError(f"amp must be one of {AMP_DTYPES} or None, got {amp!r}")
+    device_type = str(device).split(":")[0]
+    if amp == "fp16" and device_type == "cpu":
+        raise InputError("fp16 autocast is for CUDA; on the CPU use bf16")
+    dtype = torch.bfloat16 if amp == "bf16" else torch.float16
+    return torch.autocast(device_type=device_type, dtype=dtype)
+
+
+class CompiledModel:
+    """``model`` with ``forward`` and ``infer`` compiled by ``torch.compile`` (compiled lazily on first call).
+
+    Calls and ``infer`` have the model's own signature and outputs. Compilation takes tens of seconds to
+    minutes and recompiles for every new input size (``dynamic=True`` avoids most of that, at some speed
+    cost).
+    """
+
+    def __init__(self, model: Any, mode: str | None = None, dynamic: bool | None = None) -> None:
+        import torch
+
+        self.model = model
+        self._forward = torch.compile(model, mode=mode, dynamic=dynamic)
+        self._infer = (
+            torch.compile(model.infer, mode=mode, dynamic=dynamic) if hasattr(model, "infer") else None
+        )
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self._forward(*args, **kwargs)
+
+    def infer(self, *args: Any, **kwargs: Any) -> Any:
+        if self._infer is None:
+            raise AttributeError(f"{type(self.model).__name__} has no infer method")
+        return self._infer(*args, **kwargs)
+
+    def eval(self) -> CompiledModel:
+        self.model.eval()
+        return self
+
+    def to(self, *args: Any, **kwargs: Any) -> CompiledModel:
+        self.model.to(*args, **kwargs)
+        return self
+
+
+def compile_model(model: Any, mode: str | None = None, dynamic: bool | None = None) -> CompiledModel:
+    """Wrap ``model`` so that its forward pass and ``infer`` run through ``torch.compile``.
+
+    Args:
+        mode: ``torch.compile`` mode (None, "reduce-overhead", "max-autotune").
+        dynamic: passed to ``torch.compile``.
+    """
+    return CompiledModel(model, mode=mode, dynamic=dynamic)
+
+
+def strict_fp32() -> None:
+    """Disable TF32 for CUDA convolutions and matmuls (process-wide), as the parity tolerances assume."""
+    import torch
+
+    torch.backends.cuda.matmul.fp32_precision = "ieee"
+    torch.backends.cudnn.conv.fp32_precision = "ieee"
