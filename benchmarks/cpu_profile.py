@@ -17,9 +17,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", default="s", help="s, m, l or h")
     parser.add_argument("--variant", choices=("original", "optimized", "both"), default="both")
     parser.add_argument("--height", type=int, default=384)

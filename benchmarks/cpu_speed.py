@@ -98,9 +98,7 @@ def model_name(short: str) -> str:
     return short if short.startswith("las2-") else f"las2-{short}"
 
 
-def build_runner(
-    variant: str, model: Any, height: int, width: int, threads: int, tmp: Path
-) -> Callable[[], Any]:
+def build_runner(variant: str, model: Any, height: int, width: int, threads: int, tmp: Path) -> Callable[[], Any]:
     """A zero-argument callable running one inference of ``variant``."""
     import torch
 
@@ -215,9 +213,7 @@ def measure_memory(name: str, variant: str, height: int, width: int, threads: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--models", nargs="+", default=None, help="s m l h (default: all registered)")
     parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=sorted(VARIANTS))
     parser.add_argument("--height", type=int, default=384)
@@ -245,8 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.memory:
         print(f"peak RSS of two inferences at {args.height}x{args.width}, fresh process per row (MB)")
         print(
-            "| model | variant | import las2 RSS | + import torch | peak | peak − import las2 "
-            "| peak − import torch |"
+            "| model | variant | import las2 RSS | + import torch | peak | peak − import las2 | peak − import torch |"
         )
         print("|---|---|---:|---:|---:|---:|---:|")
         for name in names:

@@ -31,8 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weights",
         default="default",
-        help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or "
-        "'random'",
+        help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or 'random'",
     )
     parser.add_argument("-o", "--output", required=True, type=Path, help="output .onnx file")
     parser.add_argument("--height", type=int, default=384, help="input height, multiple of 32 (default 384)")
@@ -44,9 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--height/--width then give the traced and checked size",
     )
     parser.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18; 17 for TensorRT 8.x)")
-    parser.add_argument(
-        "--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)"
-    )
+    parser.add_argument("--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)")
     parser.add_argument("--iters", type=int, default=None, help="LAS2-H GRU iterations baked in (default 4)")
     parser.add_argument(
         "--exporter",
@@ -90,9 +87,7 @@ def run(args: argparse.Namespace) -> int:
     matcher = StereoMatcher(name, weights=weights, device="cpu")
     model = matcher.model
     iters = args.iters
-    tolerance = (
-        args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
-    )
+    tolerance = args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
     sizes = [(args.height, args.width)]
     if args.dynamic:  # a second, different size proves the graph is really dynamic
         sizes.append((args.height + 64, max(DYNAMIC_WIDTH[0], args.width - 64)))

@@ -103,9 +103,7 @@ class GemmFasterNetBlock(nn.Module):
         mixing = block.spatial_mixing
         conv1, bn, act, conv2 = block.mlp
         if not isinstance(act, nn.GELU) or act.approximate != "none":
-            raise ValueError(
-                "GemmFasterNetBlock expects an exact (erf) GELU between the two 1×1 convolutions"
-            )
+            raise ValueError("GemmFasterNetBlock expects an exact (erf) GELU between the two 1×1 convolutions")
         self.workspace = workspace
         self.dim_conv = int(mixing.dim_conv)
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
@@ -116,9 +114,7 @@ class GemmFasterNetBlock(nn.Module):
             fold_conv_bn(first, bn)
         w1 = first.weight.detach()[:, :, 0, 0]  # hidden × dim, input order [PConv(x₁), x₂]
         bias = first.bias.detach() if first.bias is not None else torch.zeros(w1.shape[0])
-        self.register_buffer(
-            "w1_aug_t", torch.cat([w1.t(), bias[None]], dim=0).contiguous()
-        )  # (dim+1)×hidden
+        self.register_buffer("w1_aug_t", torch.cat([w1.t(), bias[None]], dim=0).contiguous())  # (dim+1)×hidden
         self.register_buffer("w2_t", conv2.weight.detach()[:, :, 0, 0].t().contiguous())  # hidden × dim
 
     def forward(self, x: Tensor) -> Tensor:
@@ -194,9 +190,7 @@ class ReplicatePadConv(nn.Module):
     def __init__(self, conv: nn.Conv2d) -> None:
         super().__init__()
         if conv.padding_mode != "replicate" or isinstance(conv.padding, str):
-            raise ValueError(
-                "ReplicatePadConv needs a Conv2d with padding_mode='replicate' and numeric padding"
-            )
+            raise ValueError("ReplicatePadConv needs a Conv2d with padding_mode='replicate' and numeric padding")
         ph, pw = conv.padding
         self.pads = (pw, pw, ph, ph)
         self.conv = nn.Conv2d(

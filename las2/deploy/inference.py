@@ -61,13 +61,9 @@ class InferenceOptions:
     gemm_blocks: bool = True
     fast_norm: bool = True
     channels_last: bool = True
-    fast_correlation: str | None = (
-        "band"  # "band", "inplace", "gather" (exportable) or None (the model's own)
-    )
+    fast_correlation: str | None = "band"  # "band", "inplace", "gather" (exportable) or None (the model's own)
     fast_upsample: bool = True
-    graph_ops: bool = (
-        False  # export-friendly regression/softmax/upsampling (no Python loops, explicit softmax)
-    )
+    graph_ops: bool = False  # export-friendly regression/softmax/upsampling (no Python loops, explicit softmax)
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
@@ -113,16 +109,12 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
     if options.fold_bn:
         counts["folded_bn"] = fold_batchnorm(model)
     if options.fast_norm:
-        counts["instance_norms"] = _replace_modules(
-            model, _is_plain_instance_norm, lambda m: FastInstanceNorm(m.eps)
-        )
+        counts["instance_norms"] = _replace_modules(model, _is_plain_instance_norm, lambda m: FastInstanceNorm(m.eps))
     if options.gemm_1x1:
         counts["gemm_1x1"] = _replace_modules(model, is_pointwise, GemmConv1x1)
         counts["replicate_pad_convs"] = _replace_modules(
             model,
-            lambda m: (
-                type(m) is nn.Conv2d and m.padding_mode == "replicate" and not isinstance(m.padding, str)
-            ),
+            lambda m: type(m) is nn.Conv2d and m.padding_mode == "replicate" and not isinstance(m.padding, str),
             ReplicatePadConv,
         )
     for p in model.parameters():
@@ -209,9 +201,7 @@ class InferenceModel(nn.Module):
     ) -> Tensor:
         """B×1×H×W disparity (px) of the wrapped model's test mode; ``iters`` is for LAS2-H only."""
         if not test_mode:
-            raise ValueError(
-                "an inference model only has the test-mode output (use the original model to train)"
-            )
+            raise ValueError("an inference model only has the test-mode output (use the original model to train)")
         with torch.no_grad():
             if self.feed_forward:
                 if iters is not None or kwargs:

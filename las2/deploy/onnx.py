@@ -73,9 +73,7 @@ def _is_feed_forward(model: Any) -> bool:
     return isinstance(model, LAS2)
 
 
-def _graph_module(
-    model: Any, iters: int | None, fp16: bool, fold_bn: bool = True, graph_ops: bool = True
-) -> Any:
+def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = True, graph_ops: bool = True) -> Any:
     """The module traced for export: ``forward(left, right) → (disparity, confidence)`` of ``model.infer``."""
     import copy
 
@@ -168,16 +166,12 @@ def export_onnx(
     if fp16 and exporter == "torchscript" and not graph_ops:
         # The TorchScript exporter turns the model's float16 torch.arange (regression) into an fp16 ONNX
         # Range, which ONNX does not allow; the dynamo exporter emits an integer Range and a Cast.
-        raise InputError(
-            f"--fp16 with the model's own ops needs the dynamo exporter (opset >= {DYNAMO_MIN_OPSET})"
-        )
+        raise InputError(f"--fp16 with the model's own ops needs the dynamo exporter (opset >= {DYNAMO_MIN_OPSET})")
     _require_onnx(exporter)
     import onnx
 
     if exporter == "dynamo" and opset < DYNAMO_MIN_OPSET:
-        raise InputError(
-            f"the dynamo exporter writes opset {DYNAMO_MIN_OPSET} or newer; use exporter='torchscript'"
-        )
+        raise InputError(f"the dynamo exporter writes opset {DYNAMO_MIN_OPSET} or newer; use exporter='torchscript'")
     _check_size(height, width, dynamic)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -199,8 +193,7 @@ def export_onnx(
     written = {o.domain: o.version for o in onnx.load(str(path), load_external_data=False).opset_import}
     if written.get("", written.get("ai.onnx")) != opset:
         raise Las2Error(
-            f"the exporter wrote opset {written.get('')} instead of {opset} to {path}; "
-            "try another --opset or exporter"
+            f"the exporter wrote opset {written.get('')} instead of {opset} to {path}; try another --opset or exporter"
         )
     return path
 
@@ -230,9 +223,7 @@ def _examples(height: int, width: int, batch: int) -> tuple[Any, Any]:
     return torch.full((batch, 3, height, width), 128.0), torch.full((batch, 3, height, width), 127.0)
 
 
-def _export_dynamo(
-    graph: Any, path: Path, height: int, width: int, dynamic: bool, opset: int, verbose: bool
-) -> None:
+def _export_dynamo(graph: Any, path: Path, height: int, width: int, dynamic: bool, opset: int, verbose: bool) -> None:
     import torch
     from torch.export import Dim
 
@@ -344,9 +335,7 @@ class OnnxMatcher:
     multiple of 32 (dynamic graphs) or to the graph's fixed size, runs the graph and crops back.
     """
 
-    def __init__(
-        self, path: str | Path, threads: int | None = None, providers: list[str] | None = None
-    ) -> None:
+    def __init__(self, path: str | Path, threads: int | None = None, providers: list[str] | None = None) -> None:
         try:
             import onnxruntime as ort
         except ImportError as exc:
@@ -371,9 +360,7 @@ class OnnxMatcher:
         shape = self.session.get_inputs()[0].shape
         self.path = path
         self.fixed_size: tuple[int, int] | None = (
-            (int(shape[2]), int(shape[3]))
-            if isinstance(shape[2], int) and isinstance(shape[3], int)
-            else None
+            (int(shape[2]), int(shape[3])) if isinstance(shape[2], int) and isinstance(shape[3], int) else None
         )
         self.fixed_batch: int | None = int(shape[0]) if isinstance(shape[0], int) else None
         self.model_name = f"onnx:{path.name}"

@@ -64,9 +64,7 @@ class CompiledModel:
 
         self.model = model
         self._forward = torch.compile(model, mode=mode, dynamic=dynamic)
-        self._infer = (
-            torch.compile(model.infer, mode=mode, dynamic=dynamic) if hasattr(model, "infer") else None
-        )
+        self._infer = torch.compile(model.infer, mode=mode, dynamic=dynamic) if hasattr(model, "infer") else None
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self._forward(*args, **kwargs)

@@ -27,9 +27,7 @@ def test_export_command_writes_a_checked_graph(tmp_path, capsys, shared_dir):
     if not weights.is_file():
         pytest.skip(f"{weights} not found")
     out = tmp_path / "s.onnx"
-    args = parse(
-        "--model", "las2-s", "--weights", str(weights), "--height", "64", "--width", "256", "-o", str(out)
-    )
+    args = parse("--model", "las2-s", "--weights", str(weights), "--height", "64", "--width", "256", "-o", str(out))
     assert export.run(args) == 0
     err = capsys.readouterr().err
     assert "check 64x256" in err and "-> ok" in err

@@ -61,9 +61,7 @@ def test_fixed_graph_pads_smaller_inputs_and_rejects_larger(model_s, tmp_path):
     left, right = sample_pair(64, 256)
     check = compare_onnx(path, model_s, left, right)
     assert check.disparity_max_abs <= FP16_TOLERANCE  # fp16 graph vs fp32 PyTorch
-    small = matcher.predict(
-        left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0)
-    )
+    small = matcher.predict(left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0))
     assert small.disparity.shape == (50, 200) and np.isfinite(small.disparity).all()
     big = np.zeros((96, 256, 3), dtype=np.uint8)
     with pytest.raises(InputError, match="larger than the graph"):
