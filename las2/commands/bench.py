@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--amp", choices=("none", "fp16", "bf16"), default="none", help="autocast dtype")
     parser.add_argument("--fp16", action="store_true", help="same as --amp fp16")
     parser.add_argument("--compile", action="store_true", help="torch.compile the model first")
+    parser.add_argument(
+        "--optimize", action="store_true", help="time the inference-only fast path (las2.deploy; same outputs)"
+    )
     parser.add_argument("--batch-size", type=int, default=1, help="batch size (default 1)")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the results as JSON")
     parser.add_argument(
@@ -84,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         "threads": args.threads,
         "amp_dtype": amp,
         "compile": args.compile,
+        "optimize": args.optimize,
         "batch_size": args.batch_size,
     }
     results = []

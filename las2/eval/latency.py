@@ -143,6 +143,7 @@ def measure_latency(
     amp_dtype: Any = None,
     compile: bool = False,
     *,
+    optimize: bool = False,
     weights: str | None = None,
     batch_size: int = 1,
     seed: int = 0,
@@ -152,7 +153,8 @@ def measure_latency(
     ``model``: a model name (``las2-s`` … ``las2-h`` through ``las2.create_model``, or ``sgbm``) or an
     ``nn.Module`` called as ``model(left, right, test_mode=True)`` on float B×3×H×W tensors in 0..255.
     ``threads`` sets ``torch.set_num_threads`` (and OpenCV's for SGBM). Returns keys ``model``, ``height``,
-    ``width``, ``batch``, ``device``, ``device_name``, ``threads``, ``amp``, ``compile``, ``warmup``, ``runs``,
+    ``width``, ``batch``, ``device``, ``device_name``, ``threads``, ``amp``, ``compile``, ``optimize``
+    (:func:`las2.deploy.inference.optimize_for_inference` applied), ``warmup``, ``runs``,
     ``timing``, ``latency_ms`` (median/mean/p90/min/max/std), ``fps``, memory fields and ``times_ms``.
     """
     import torch
@@ -185,6 +187,10 @@ def measure_latency(
         net = model
     net = net.to(dev).eval()
     params = sum(p.numel() for p in net.parameters())
+    if optimize:  # the inference-only fast path of las2.deploy (BatchNorm folded, channels-last, ...)
+        from las2.deploy.inference import optimize_for_inference
+
+        net = optimize_for_inference(net, inplace=True)
     if compile:
         net = torch.compile(net)
     if dev.type == "cuda":
@@ -211,6 +217,7 @@ def measure_latency(
         "interop_threads": torch.get_num_interop_threads(),
         "amp": {None: "none", torch.float16: "fp16", torch.bfloat16: "bf16"}.get(dtype, str(dtype)),
         "compile": bool(compile),
+        "optimize": bool(optimize),
         "warmup": warmup,
         "runs": runs,
         "torch_version": torch.__version__,

@@ -119,3 +119,10 @@ def test_bench_command_in_process(tmp_path):
 def test_bench_command_rejects_bad_size():
     with pytest.raises(InputError):
         bench.run(_bench_args(model=["las2-s"], size="100x100", device="cpu", warmup=0, runs=1))
+
+
+def test_optimized_fast_path_is_timed() -> None:
+    from las2.eval.latency import measure_latency
+
+    result = measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True)
+    assert result["optimize"] is True and result["latency_ms"]["median"] > 0
