@@ -5,7 +5,9 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from las2._lazy import lazy_getattr
 
 __version__ = "0.1.0"
 
@@ -24,10 +26,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from las2.models.weights import load_weights
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        module = importlib.import_module(_LAZY[name])
-        return getattr(module, name)
-    raise AttributeError(f"module 'las2' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -97,8 +97,10 @@ class StereoMatcher:
     ) -> None:
         import torch
 
+        from las2.deploy.runtime import set_threads
+
         if threads:
-            torch.set_num_threads(int(threads))
+            set_threads(threads)
         if iters is not None and int(iters) < 1:
             raise InputError(f"iters must be at least 1, got {iters}")
         if amp not in (None, "bf16", "fp16"):
@@ -130,6 +132,7 @@ class StereoMatcher:
                 from las2.deploy.inference import optimize_for_inference
 
                 self.model = optimize_for_inference(self.model, inplace=True)
+        self._model_takes_iters = self.iters is not None and self.model is not None and _accepts_iters(self.model)
 
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
@@ -172,7 +175,7 @@ class StereoMatcher:
         right = torch.from_numpy(np.stack([p[1] for p in pairs])).permute(0, 3, 1, 2).contiguous()
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
-        kwargs = {"iters": self.iters} if self.iters is not None and _accepts_iters(self.model) else {}
+        kwargs = {"iters": self.iters} if self._model_takes_iters else {}
         with torch.inference_mode(), _autocast(self.device, self.amp):
             if hasattr(self.model, "infer"):
                 disparity, confidence = self.model.infer(left, right, **kwargs)
@@ -198,10 +201,11 @@ def _autocast(device: str, amp: str | None) -> Any:
 
     import torch
 
+    from las2.deploy.runtime import amp_dtype
+
     if amp is None:
         return contextlib.nullcontext()
-    dtype = torch.bfloat16 if amp == "bf16" else torch.float16
-    return torch.autocast(device_type=device.split(":")[0], dtype=dtype)
+    return torch.autocast(device_type=device.split(":")[0], dtype=amp_dtype(amp))
 
 
 def _resolve_default_weights(model_name: str, weights: str | Path | None) -> tuple[Any, str]:

@@ -17,7 +17,7 @@ Modules: :mod:`~las2.data.formats` (PFM, KITTI PNG, calib, per-dataset encodings
 
 from __future__ import annotations
 
-from typing import Any
+from las2._lazy import lazy_getattr
 
 _LAZY = {
     "build_dataset": "las2.data.datasets",
@@ -41,9 +41,4 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'las2.data' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -21,6 +21,8 @@ from bisect import bisect_left
 from collections.abc import Iterator
 from pathlib import Path
 
+from las2.atomic import atomic_write
+
 __all__ = ["FileIndex", "default_cache_dir"]
 
 _VERSION = 1
@@ -134,10 +136,8 @@ class FileIndex:
         body.extend(f"{m}\t{d}" for d, m in dirs)
         body.extend(files)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-            tmp.write_text("\n".join(body) + "\n", encoding="utf-8")
-            os.replace(tmp, path)
+            with atomic_write(path) as tmp:
+                tmp.write_text("\n".join(body) + "\n", encoding="utf-8")
         except OSError:
             pass  # a read-only cache location only costs speed
 

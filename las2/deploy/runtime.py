@@ -32,6 +32,21 @@ def set_threads(threads: int | None) -> int:
     return torch.get_num_threads()
 
 
+def amp_dtype(amp: Any) -> Any:
+    """``None``/``"none"``/``"fp32"`` → None (no autocast); ``"bf16"``/``"bfloat16"``, ``"fp16"``/``"float16"``
+    → the torch dtype; a torch dtype is returned as is. Anything else is an :class:`InputError`."""
+    import torch
+
+    if amp in (None, "", "none", "fp32"):
+        return None
+    if not isinstance(amp, str):
+        return amp
+    table = {"fp16": torch.float16, "float16": torch.float16, "bf16": torch.bfloat16, "bfloat16": torch.bfloat16}
+    if amp.lower() not in table:
+        raise InputError(f"amp dtype must be fp16 or bf16, got {amp!r}")
+    return table[amp.lower()]
+
+
 def autocast(device: str, amp: str | None) -> contextlib.AbstractContextManager[Any]:
     """Context manager for mixed-precision inference on ``device`` ("cpu", "cuda", "cuda:1", ...).
 
@@ -47,8 +62,7 @@ def autocast(device: str, amp: str | None) -> contextlib.AbstractContextManager[
     device_type = str(device).split(":")[0]
     if amp == "fp16" and device_type == "cpu":
         raise InputError("fp16 autocast is for CUDA; on the CPU use bf16")
-    dtype = torch.bfloat16 if amp == "bf16" else torch.float16
-    return torch.autocast(device_type=device_type, dtype=dtype)
+    return torch.autocast(device_type=device_type, dtype=amp_dtype(amp))
 
 
 class CompiledModel:

@@ -4,7 +4,7 @@
 - :mod:`las2.eval.protocol`: per-benchmark pixel masks, headline metrics and aggregation (pooled / per image).
 - :mod:`las2.eval.runner`: ``evaluate(matcher, dataset, protocol)`` for any object with ``predict(left, right)``.
 - :mod:`las2.eval.benchmarks`: ``load_benchmark(name, root)`` over :mod:`las2.data.datasets`.
-- :mod:`las2.eval.matchers`: ``build_matcher(model, ...)`` (LAS2 models or the SGBM baseline).
+- :mod:`las2.eval.matchers`: ``is_sgbm(name)`` (does a model name mean the SGBM baseline).
 - :mod:`las2.eval.outputs`, :mod:`las2.eval.visualize`: JSON / markdown / CSV, disparity and error images.
 - :mod:`las2.eval.latency`: ``measure_latency(...)``, the protocol behind ``las2 bench``.
 - :mod:`las2.eval.plot`: accuracy against latency (``las2 report``; needs matplotlib).

@@ -107,22 +107,6 @@ def _stats(times_ms: list[float]) -> dict[str, float]:
     }
 
 
-def _amp_dtype(torch: Any, amp_dtype: Any) -> Any:
-    if amp_dtype in (None, "", "none", "fp32"):
-        return None
-    table = {
-        "fp16": torch.float16,
-        "float16": torch.float16,
-        "bf16": torch.bfloat16,
-        "bfloat16": torch.bfloat16,
-    }
-    if isinstance(amp_dtype, str):
-        if amp_dtype.lower() not in table:
-            raise InputError(f"amp dtype must be fp16 or bf16, got {amp_dtype!r}")
-        return table[amp_dtype.lower()]
-    return amp_dtype
-
-
 def _resolve_device(torch: Any, device: str) -> Any:
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
@@ -176,7 +160,9 @@ def measure_latency(
 
     if height % 32 or width % 32:
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
-    dtype = _amp_dtype(torch, amp_dtype)
+    from las2.deploy.runtime import amp_dtype as to_amp_dtype
+
+    dtype = to_amp_dtype(amp_dtype)
     if isinstance(model, str):
         from las2.models.registry import canonical_name, create_model
 

@@ -22,7 +22,7 @@ def _shifted_products(left: Tensor, right: Tensor, num_disp: int, reduce) -> lis
             product = reduce(left[..., d:] * right[..., : width - d])
             slices.append(F.pad(product, (d, 0)))
         else:  # disparity beyond the image: the right view contributes zeros only
-            slices.append(torch.zeros_like(reduce(left)))
+            slices.append(torch.zeros_like(slices[0]))
     return slices
 
 

@@ -112,6 +112,19 @@ def init_from_m(
     return report
 
 
+def _set_trainable(model: nn.Module, modules: tuple[str, ...], trainable: bool) -> list[str]:
+    """Set ``requires_grad`` on every parameter of the named top-level modules; returns the parameter names."""
+    names = []
+    for name in modules:
+        child = getattr(model, name, None)
+        if not isinstance(child, nn.Module):
+            raise ValueError(f"{type(model).__name__} has no module named {name!r}")
+        for key, parameter in child.named_parameters():
+            parameter.requires_grad_(trainable)
+            names.append(f"{name}.{key}")
+    return names
+
+
 def freeze_base(model: nn.Module, modules: tuple[str, ...] = BASE_MODULES, bn_eval: bool = True) -> list[str]:
     """Stop training the shared base: ``requires_grad = False`` on every parameter of ``modules``.
 
@@ -119,16 +132,10 @@ def freeze_base(model: nn.Module, modules: tuple[str, ...] = BASE_MODULES, bn_ev
     eval mode now and, for a :class:`~las2.models.las2_h.LAS2H`, again by every later ``model.train()``.
     Returns the names of the frozen parameters. Undo with :func:`unfreeze_base`.
     """
-    frozen = []
-    for name in modules:
-        child = getattr(model, name, None)
-        if not isinstance(child, nn.Module):
-            raise ValueError(f"{type(model).__name__} has no module named {name!r}")
-        for key, parameter in child.named_parameters():
-            parameter.requires_grad_(False)
-            frozen.append(f"{name}.{key}")
-        if bn_eval:
-            child.eval()
+    frozen = _set_trainable(model, modules, False)
+    if bn_eval:
+        for name in modules:
+            getattr(model, name).eval()
     if bn_eval and hasattr(model, "frozen_modules"):
         model.frozen_modules = tuple(dict.fromkeys((*model.frozen_modules, *modules)))
     return frozen
@@ -139,15 +146,9 @@ def unfreeze_base(model: nn.Module, modules: tuple[str, ...] = BASE_MODULES) -> 
 
     Returns the names of the unfrozen parameters.
     """
-    thawed = []
+    thawed = _set_trainable(model, modules, True)
     for name in modules:
-        child = getattr(model, name, None)
-        if not isinstance(child, nn.Module):
-            raise ValueError(f"{type(model).__name__} has no module named {name!r}")
-        for key, parameter in child.named_parameters():
-            parameter.requires_grad_(True)
-            thawed.append(f"{name}.{key}")
-        child.train(model.training)
+        getattr(model, name).train(model.training)
     if hasattr(model, "frozen_modules"):
         model.frozen_modules = tuple(m for m in model.frozen_modules if m not in modules)
     return thawed

@@ -82,15 +82,15 @@ class LAS2(nn.Module):
         self.cost_agg = CostAggregation(config.blocks, config.mlp_ratio, in_channels=self.num_disp)
         self.refine_1, self.stem_2, self.refine_2, self.refine_3 = build_context_head()
 
-    def _features(self, left: Tensor, right: Tensor) -> tuple[Tensor, list[Tensor], list[Tensor]]:
+    def _predict(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor, list[Tensor], list[Tensor]]:
+        """(full-res disparity B×1×H×W, 1/4 disparity B×1×h×w, probabilities B×D×h×w, left and right features)."""
         check_input_size(left, right)
         left_n = self.normalize(left)
-        right_n = self.normalize(right)
-        return left_n, self.fnet(left_n), self.fnet(right_n)
-
-    def _quarter_disparity(self, feats_l: list[Tensor], feats_r: list[Tensor]) -> tuple[Tensor, Tensor]:
+        feats_l, feats_r = self.fnet(left_n), self.fnet(self.normalize(right))
         cost = correlation_volume(feats_l[0], feats_r[0], self.num_disp)
-        return disparity_regression(self.cost_agg(cost, feats_l))
+        disp, prob = disparity_regression(self.cost_agg(cost, feats_l))
+        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
+        return context_upsample(disp * 4.0, weights), disp, prob, feats_l, feats_r
 
     def forward(
         self,
@@ -103,10 +103,7 @@ class LAS2(nn.Module):
     ) -> Tensor | list[Tensor] | tuple[list[Tensor], list[Tensor], list[Tensor]]:
         if max_disp // 4 != self.num_disp:
             raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
-        left_n, feats_l, feats_r = self._features(left, right)
-        disp, _ = self._quarter_disparity(feats_l, feats_r)
-        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
-        disp_up = context_upsample(disp * 4.0, weights)
+        disp_up, disp, _, feats_l, feats_r = self._predict(left, right)
         if test_mode:
             return disp_up
         disp_bilinear = F.interpolate(disp, size=left.shape[-2:], mode="bilinear", align_corners=False) * 4.0
@@ -123,10 +120,7 @@ class LAS2(nn.Module):
         Confidence is :func:`las2.models.upsampling.softmax_confidence` of the 1/4 cost-volume softmax (mass within
         ±1 hypothesis = ±4 px of the estimate), resized bilinearly to full resolution.
         """
-        left_n, feats_l, feats_r = self._features(left, right)
-        disp, prob = self._quarter_disparity(feats_l, feats_r)
-        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
-        disp_up = context_upsample(disp * 4.0, weights)
+        disp_up, disp, prob, _, _ = self._predict(left, right)
         conf = softmax_confidence(prob, disp)
         conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
         return disp_up, conf

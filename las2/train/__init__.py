@@ -27,7 +27,7 @@ Names below are imported lazily (this package imports torch).
 
 from __future__ import annotations
 
-from typing import Any
+from las2._lazy import lazy_getattr
 
 _LAZY = {
     "Trainer": "las2.train.trainer",
@@ -48,9 +48,4 @@ _LAZY = {
 __all__ = list(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'las2.train' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import os
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from las2.atomic import atomic_write
 from las2.errors import CheckpointError
 
 FORMAT = "las2-train"
@@ -31,32 +31,10 @@ LAST = "last.pt"
 LAST_WEIGHTS = "last.safetensors"
 
 
-def _atomic_write(path: Path, write) -> None:  # noqa: ANN001 - callable(file object)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:  # make the rename durable
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except OSError:  # pragma: no cover - not supported on every filesystem
-        pass
-
-
 def save_atomic(obj: Any, path: str | Path) -> None:
     """``torch.save(obj, path)`` through a temporary file and ``os.replace``: a reader never sees half a file."""
-    _atomic_write(Path(path), lambda fh: torch.save(obj, fh))
+    with atomic_write(path, durable=True) as tmp:
+        torch.save(obj, tmp)
 
 
 def save_weights_atomic(state: dict[str, torch.Tensor], path: str | Path, metadata: dict[str, str]) -> None:
@@ -65,7 +43,8 @@ def save_weights_atomic(state: dict[str, torch.Tensor], path: str | Path, metada
 
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in state.items()}
     blob = save(tensors, metadata=metadata)
-    _atomic_write(Path(path), lambda fh: fh.write(blob))
+    with atomic_write(path, durable=True) as tmp:
+        tmp.write_bytes(blob)
 
 
 def link_or_copy(src: str | Path, dst: str | Path) -> None:

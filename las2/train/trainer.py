@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -38,6 +37,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from las2.atomic import atomic_write
+from las2.deploy.runtime import amp_dtype
 from las2.errors import CheckpointError, InputError
 from las2.train import checkpoint as ckpt_io
 from las2.train import distributed as dist_util
@@ -71,10 +72,6 @@ def _seed_process(seed: int, rank: int, step: int) -> None:
     torch.manual_seed(mixed)
     np.random.seed(mixed)
     random.seed(mixed)
-
-
-def _amp_dtype(amp: str) -> torch.dtype | None:
-    return {"bf16": torch.bfloat16, "fp16": torch.float16}.get(amp)
 
 
 class Trainer:
@@ -148,7 +145,7 @@ class Trainer:
         amp = cfg.amp
         if amp == "fp16" and info.device.type != "cuda":
             raise InputError("amp=fp16 needs CUDA; use amp=bf16 or amp=none on the CPU")
-        self.amp_dtype = _amp_dtype(amp)
+        self.amp_dtype = amp_dtype(amp)
         self.scaler = torch.amp.GradScaler("cuda", enabled=amp == "fp16")
         self.accumulation = cfg.accumulation(info.world_size)
         train_set = self._train_set
@@ -247,9 +244,8 @@ class Trainer:
             with contextlib.suppress(json.JSONDecodeError):
                 if int(json.loads(line).get("step", 0)) <= step:
                     kept.append(line)
-        tmp = path.with_suffix(".jsonl.tmp")
-        tmp.write_text("".join(f"{k}\n" for k in kept), encoding="utf-8")
-        os.replace(tmp, path)
+        with atomic_write(path) as tmp:
+            tmp.write_text("".join(f"{k}\n" for k in kept), encoding="utf-8")
 
     # ------------------------------------------------------------------ model wrapping
     def _frozen_now(self, step: int) -> bool:
