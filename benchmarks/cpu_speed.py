@@ -37,6 +37,7 @@ _OFF: dict[str, Any] = dict(
     channels_last=False,
     fast_correlation=None,
     fast_upsample=False,
+    fast_h=False,
 )  # reuse_buffers stays on: it only matters together with gemm_blocks
 _ALL: dict[str, Any] = dict(
     fold_bn=True,
@@ -46,6 +47,7 @@ _ALL: dict[str, Any] = dict(
     channels_last=True,
     fast_correlation="band",
     fast_upsample=True,
+    fast_h=True,
 )
 
 
@@ -79,6 +81,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "no_gemm_1x1": ("all but gemm_1x1", {**_ALL, "gemm_1x1": False}),
     "no_fast_norm": ("all but fast_norm", {**_ALL, "fast_norm": False}),
     "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
+    "no_fast_h": ("all but the LAS2-H fast pass (H: its own forward)", {**_ALL, "fast_h": False}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
     "onnxruntime": ("onnxruntime 2 threads, fp32 graph of las2 export", None),
 }

@@ -17,10 +17,14 @@ LAS reference evaluation (max_disp 192 px by default; predictions are not clippe
   eth3d                   Bad 1.0 and EPE on non-occluded pixels (mask0nocc == 255), mean over images
   middlebury-{f,h,q}      Bad 2.0 and EPE on non-occluded pixels, mean over images
   drivingstereo-weather   D1 (pooled) and EPE (mean over images) per weather and overall, full resolution
+  real-mix                the MiddEval3 Q, ETH3D and KITTI 2015 pairs under ROOT (ROOT/MiddEval3, ROOT/ETH3D,
+                          ROOT/KITTI2015) plus scikit-image's Motorcycle, all with Bad 2.0 and EPE (non-occluded
+                          pixels where a mask exists, else all with ground truth), mean over images
 
 Writes results.json (every metric under both aggregations, counts, per-image rows), results.md (the
 paper's table layout) and per_image.csv into --save-dir; --save-images adds colour-coded disparity and
-error maps. --model sgbm runs the classical OpenCV baseline (needs las2[sgbm]).
+error maps. --model sgbm runs the classical OpenCV baseline (needs las2[sgbm]); --sgbm-range gt gives it
+each image's ground-truth disparity range (an oracle setting in its favour).
 """
 
 
@@ -37,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_model_arguments(parser)
     parser.add_argument("--onnx", default=None, help="evaluate an exported ONNX model through onnxruntime")
+    parser.add_argument(
+        "--sgbm-range",
+        choices=("fixed", "gt"),
+        default="fixed",
+        help="SGBM search range: 0..max-disp (fixed) or each image's ground-truth range (gt)",
+    )
     parser.add_argument("--max-disp", type=float, default=192.0, help="score only d_gt below this (px)")
     parser.add_argument("--save-dir", type=Path, default=None, help="output folder (default outputs/eval/…)")
     parser.add_argument("--save-images", action="store_true", help="also write disparity / error-map PNGs")
@@ -57,13 +67,21 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--limit must be at least 1, got {args.limit}")
     protocol = get_protocol(args.dataset, max_disp=args.max_disp)
     dataset = load_benchmark(args.dataset, args.root)
+    if args.sgbm_range == "gt" and not is_sgbm(args.model or ""):
+        raise InputError("--sgbm-range gt applies to --model sgbm only")
     if is_sgbm(args.model or "") and not args.onnx:
-        from las2.models.sgbm import SGBMMatcher
+        if args.sgbm_range == "gt":
+            from las2.eval.matchers import GroundTruthRangeSGBM
 
-        matcher = SGBMMatcher(max_disp=int(round(args.max_disp)))
-        if args.threads:
-            matcher._cv.setNumThreads(int(args.threads))
-        model_name = "sgbm"
+            matcher = GroundTruthRangeSGBM(threads=args.threads)
+            model_name = "sgbm-gt-range"
+        else:
+            from las2.models.sgbm import SGBMMatcher
+
+            matcher = SGBMMatcher(max_disp=int(round(args.max_disp)))
+            if args.threads:
+                matcher._cv.setNumThreads(int(args.threads))
+            model_name = "sgbm"
     else:
         matcher = build_matcher(args)
         model_name = getattr(matcher, "model_name", None) or args.model or "onnx"

@@ -1,9 +1,12 @@
-"""Training augmentation for stereo samples: random crop (with padding) and photometric perturbations.
+"""Training augmentation for stereo samples: random rescaling, vertical flip, random crop (with padding) and
+photometric perturbations.
 
 All functions take a sample dict (see :mod:`las2.data`) and a ``numpy.random.Generator``; datasets seed that
 generator per sample (``(seed, epoch, index)``), so augmentation is reproducible whatever the number of
-loader workers. Geometry is only changed by :func:`random_crop`, which crops images and every ground-truth map
-with the same window; photometric functions change only ``left`` and ``right``.
+loader workers. Geometry is changed by :func:`random_scale` (both views resized by the same factors, disparity
+multiplied by the horizontal factor), :func:`random_vflip` (both views flipped upside down, which keeps a
+rectified pair rectified) and :func:`random_crop` (the same window of images and every ground-truth map);
+photometric functions change only ``left`` and ``right``.
 
 Stage-2 photometric defaults (:class:`PhotometricConfig`): colour jitter with brightness and contrast factors in
 [0.4, 1.6], saturation in [0, 1.6] and hue shifts of ±0.25 of a turn (applied in random order), gamma in
@@ -20,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PhotometricConfig", "random_crop", "photometric", "StereoAugmentation"]
+__all__ = ["PhotometricConfig", "random_crop", "random_scale", "random_vflip", "photometric", "StereoAugmentation"]
 
 _GT_KEYS = ("disparity", "valid", "nonocc", "disparity_right")
 
@@ -63,6 +66,89 @@ def random_crop(sample: dict[str, Any], size: tuple[int, int], rng: np.random.Ge
             out[key] = crop(out[key], fill)
     out["meta"]["crop"] = (y0, x0, ch, cw)
     out["meta"]["pad"] = (pad_b, pad_r)
+    return out
+
+
+def _resize_image(img: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Bilinear resize of an H×W×C (or H×W) uint8 or float image."""
+    from PIL import Image
+
+    if img.dtype == np.uint8:
+        if img.ndim == 3 and img.shape[2] not in (3, 4):
+            return np.stack([_resize_image(img[..., c], height, width) for c in range(img.shape[2])], axis=-1)
+        return np.asarray(Image.fromarray(img).resize((width, height), Image.BILINEAR))
+    img = np.asarray(img, dtype=np.float32)
+    if img.ndim == 3:
+        return np.stack([_resize_image(img[..., c], height, width) for c in range(img.shape[2])], axis=-1)
+    return np.asarray(Image.fromarray(img, mode="F").resize((width, height), Image.BILINEAR))
+
+
+def _nearest_indices(src: int, dst: int) -> np.ndarray:
+    """Source index of each of ``dst`` output pixels (pixel centres aligned, nearest neighbour)."""
+    return np.clip(np.floor((np.arange(dst) + 0.5) * src / dst).astype(np.int64), 0, src - 1)
+
+
+def random_scale(
+    sample: dict[str, Any],
+    rng: np.random.Generator,
+    scale_range: tuple[float, float] = (0.75, 1.5),
+    stretch: float = 0.0,
+    min_size: tuple[int, int] | None = None,
+) -> dict[str, Any]:
+    """Resize both views by ``sy = s`` vertically and ``sx = s · 2^u`` horizontally, ``log2 s`` uniform in
+    ``log2 scale_range`` and ``u`` uniform in ``[-stretch, stretch]``.
+
+    Images are resized bilinearly; ``disparity`` (and ``disparity_right``) by nearest neighbour and multiplied by
+    the actual horizontal factor (new width / old width), so sparse ground truth stays sparse and exact;
+    ``valid`` and ``nonocc`` by nearest neighbour. ``min_size = (height, width)``: the factors are raised where
+    needed so that the result is at least that large (a later crop then needs no padding). The factors are
+    recorded in ``meta["scale"] = (sy, sx)``.
+    """
+    lo, hi = float(scale_range[0]), float(scale_range[1])
+    if not 0 < lo <= hi:
+        raise ValueError(f"scale_range must be 0 < min <= max, got {scale_range}")
+    h, w = sample["left"].shape[:2]
+    s = 2.0 ** rng.uniform(np.log2(lo), np.log2(hi))
+    sx = s * 2.0 ** rng.uniform(-stretch, stretch) if stretch > 0 else s
+    sy = s
+    if min_size is not None:
+        sy = max(sy, min_size[0] / h)
+        sx = max(sx, min_size[1] / w)
+    new_h, new_w = max(1, int(round(h * sy))), max(1, int(round(w * sx)))
+    out = dict(sample)
+    out["meta"] = dict(sample.get("meta") or {})
+    if (new_h, new_w) == (h, w):
+        out["meta"]["scale"] = (1.0, 1.0)
+        return out
+    out["left"] = _resize_image(sample["left"], new_h, new_w)
+    out["right"] = _resize_image(sample["right"], new_h, new_w)
+    rows, cols = _nearest_indices(h, new_h), _nearest_indices(w, new_w)
+    factor_x = new_w / w
+    if sample.get("disparity") is not None and sample.get("valid") is None:
+        out["valid"] = np.isfinite(sample["disparity"])
+    for key in _GT_KEYS:
+        arr = out.get(key)
+        if arr is None:
+            continue
+        arr = np.ascontiguousarray(arr[rows][:, cols])
+        if key.startswith("disparity"):
+            arr = (arr * np.float32(factor_x)).astype(np.float32)
+        out[key] = arr
+    out["meta"]["scale"] = (new_h / h, factor_x)
+    return out
+
+
+def random_vflip(sample: dict[str, Any], rng: np.random.Generator, probability: float = 0.5) -> dict[str, Any]:
+    """With ``probability``, flip both views and every ground-truth map upside down (``meta["vflip"]``)."""
+    flip = bool(rng.random() < probability)
+    out = dict(sample)
+    out["meta"] = dict(sample.get("meta") or {})
+    out["meta"]["vflip"] = flip
+    if not flip:
+        return out
+    for key in ("left", "right", *_GT_KEYS):
+        if out.get(key) is not None:
+            out[key] = np.ascontiguousarray(out[key][::-1])
     return out
 
 

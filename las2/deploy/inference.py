@@ -18,7 +18,9 @@ transformations selected by :class:`InferenceOptions` (each can be switched off 
 - ``fast_correlation`` / ``fast_upsample`` (S/M/L only): the cost volume and the final softmax + context
   upsampling use :mod:`las2.deploy.fast_ops`;
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
-- ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling.
+- ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling;
+- ``fast_h`` (H only): the test-mode pass of :class:`las2.deploy.h_fast.FastHRunner` (fused conv + activation,
+  merged GRU gates, reused concatenation buffers, last-iteration-only mask head).
 
 The result reproduces the original model to float rounding (≤ 1e-3 px is tested on the reference vectors).
 It is for inference only: no training-mode outputs, no gradients.
@@ -67,6 +69,7 @@ class InferenceOptions:
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
+    fast_h: bool = True  # LAS2-H: las2.deploy.h_fast.FastHRunner instead of the model's own forward
 
     def describe(self) -> str:
         """Short text listing the enabled options (for benchmark tables)."""
@@ -141,6 +144,11 @@ class InferenceModel(nn.Module):
         from las2.models.las2 import LAS2
 
         self.feed_forward = isinstance(model, LAS2)
+        self.fast_h = None
+        if not self.feed_forward and options.fast_h and options.channels_last:
+            from las2.deploy.h_fast import FastHRunner
+
+            self.fast_h = FastHRunner(model)
 
     @property
     def config(self) -> Any:
@@ -207,14 +215,32 @@ class InferenceModel(nn.Module):
                 if iters is not None or kwargs:
                     raise ValueError(f"unsupported arguments for a feed-forward model: {['iters', *kwargs]}")
                 return self._feed_forward(left, right)[0]
+            if self._use_fast_h(left) and not kwargs:
+                return self.fast_h.run(left, right, self._h_iters(iters))[0]
             if iters is not None:
                 kwargs["iters"] = iters
             return self.model(self._prepare(left), self._prepare(right), test_mode=True, **kwargs)
+
+    def _use_fast_h(self, image: Tensor) -> bool:
+        """The H fast pass is fp32/bf16 without autocast (under autocast H's own forward runs)."""
+        return self.fast_h is not None and not torch.is_autocast_enabled(image.device.type)
+
+    def _h_iters(self, iters: int | None) -> int:
+        from las2.models.las2_h import check_iters
+
+        return check_iters(self.model.iters if iters is None else iters)
 
     @torch.no_grad()
     def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
         """(disparity B×1×H×W px, confidence B×1×H×W in [0, 1]) as the wrapped model's ``infer``."""
         if not self.feed_forward:
+            if self._use_fast_h(left):
+                from las2.models.upsampling import softmax_confidence
+
+                disp_up, init_disp, prob = self.fast_h.run(left, right, self._h_iters(iters))
+                conf = softmax_confidence(prob, init_disp)
+                conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
+                return disp_up, conf
             kwargs = {} if iters is None else {"iters": iters}
             return self.model.infer(self._prepare(left), self._prepare(right), **kwargs)
         if iters is not None:

@@ -11,6 +11,10 @@ The protocols follow the LAS evaluation script, the reference the paper's number
   values.
 - DrivingStereo weather: 0 < d_gt < max_disp at full resolution; D1 pooled, EPE per-image mean; per weather
   and overall.
+- ``real-mix`` (this project's sanity suite, not a paper benchmark): the MiddEval3 quarter-resolution, ETH3D
+  two-view and KITTI 2015 training pairs found under one root plus scikit-image's Motorcycle, all scored with
+  one metric pair: bad 2.0 and EPE on non-occluded pixels where the sample has a non-occlusion mask, else on all
+  pixels with ground truth; means of per-image values.
 
 ``max_disp`` is 192 px by default, as in the reference. Predictions are not clipped. Both aggregations
 of every metric are still written to the JSON output, so numbers of other conventions can be read off.
@@ -72,6 +76,13 @@ PROTOCOLS: dict[str, Protocol] = {
         )
         for r in ("f", "h", "q")
     },
+    "real-mix": Protocol(
+        "real-mix",
+        "Real pairs (MiddEval3 Q, ETH3D, KITTI 2015, scikit-image Motorcycle)",
+        ("bad2.0", "epe"),
+        {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
+        use_nonocc=True,
+    ),
     "drivingstereo-weather": Protocol(
         "drivingstereo-weather",
         "DrivingStereo weather",

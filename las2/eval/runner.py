@@ -1,8 +1,10 @@
 """The evaluation loop: run a matcher over benchmark samples and aggregate the errors by the protocol.
 
-A *matcher* is any object with ``predict(left, right)`` taking uint8 H×W×3 RGB numpy images and returning
-either an object with a ``.disparity`` attribute (float32 H×W, pixels; e.g. ``las2.StereoMatcher``'s result
-or :class:`las2.models.sgbm.StereoPrediction`), a ``(disparity, confidence)`` tuple, or the disparity array.
+A *matcher* is any object with ``predict(left, right)`` (or ``predict_sample(sample)``, which also sees the ground
+truth, for oracle baselines such as :class:`las2.eval.matchers.GroundTruthRangeSGBM`) taking uint8 H×W×3 RGB numpy
+images and returning either an object with a ``.disparity`` attribute (float32 H×W, pixels; e.g.
+``las2.StereoMatcher``'s result or :class:`las2.models.sgbm.StereoPrediction`), a ``(disparity, confidence)`` tuple,
+or the disparity array.
 Samples are dicts of the data contract (``left``, ``right``, ``disparity``, ``valid``, ``nonocc``, ``meta``).
 """
 
@@ -234,7 +236,10 @@ def evaluate(
             mask, nonocc_missing = scoring_mask(sample, protocol)
             counts["nonocc_mask_missing"] += int(nonocc_missing)
             t0 = time.perf_counter()
-            output = matcher.predict(sample["left"], sample["right"])
+            if hasattr(matcher, "predict_sample"):  # oracle matchers that read the ground truth (SGBM's range)
+                output = matcher.predict_sample(sample)
+            else:
+                output = matcher.predict(sample["left"], sample["right"])
             elapsed_ms = 1000.0 * (time.perf_counter() - t0)
             pred = prediction_disparity(output)
             gt = np.asarray(sample["disparity"], dtype=np.float32)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
-# model name -> file name under las2/assets/ (added when trained weights ship)
-SHIPPED: dict[str, str] = {}
+# model name -> file name under las2/assets/
+SHIPPED: dict[str, str] = {"las2-s": "las2_s.safetensors"}  # docs/model-card-las2-s.md
 
 
 def default_weights(model_name: str) -> Path | None:

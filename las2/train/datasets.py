@@ -123,25 +123,42 @@ def _photometric_config(options: dict[str, Any]) -> Any:
 
 
 class StageTransform:
-    """Per-sample transform of a stage: random crop to ``data.crop``; optional photometric augmentation of both
-    views (``data.augment.photometric``); for stage 2 the student views ``left_student``/``right_student`` are a
-    photometric perturbation of the (clean) crop (``data.perturb``, :class:`las2.data.augmentation.PhotometricConfig`
-    fields; ``data.perturb: {enabled: false}`` gives the student the clean views)."""
+    """Per-sample transform of a stage: optional random rescaling (``data.augment.scale: [min, max]`` with
+    ``data.augment.stretch``, the log2 range of an extra horizontal factor; the result is kept at least as large as
+    the crop) and vertical flip (``data.augment.vflip``: its probability); random crop to ``data.crop``; optional
+    photometric augmentation of both views (``data.augment.photometric``); for stage 2 the student views
+    ``left_student``/``right_student`` are a photometric perturbation of the (clean) crop (``data.perturb``,
+    :class:`las2.data.augmentation.PhotometricConfig` fields; ``data.perturb: {enabled: false}`` gives the student the
+    clean views)."""
 
     def __init__(self, cfg: TrainConfig) -> None:
         self.crop = (int(cfg.data.crop[0]), int(cfg.data.crop[1]))
         aug = dict(cfg.data.augment)
         photo = aug.pop("photometric", None)
+        scale = aug.pop("scale", None)
+        self.stretch = float(aug.pop("stretch", 0.0))
+        self.vflip = float(aug.pop("vflip", 0.0))
         if aug:
-            raise InputError(f"unknown data.augment option(s) {sorted(aug)}; known: photometric")
+            raise InputError(f"unknown data.augment option(s) {sorted(aug)}; known: photometric, scale, stretch, vflip")
+        if scale is not None and (not isinstance(scale, list | tuple) or len(scale) != 2):
+            raise InputError(f"data.augment.scale must be [min, max], got {scale!r}")
+        self.scale = (float(scale[0]), float(scale[1])) if scale is not None else None
+        if self.scale is not None and not 0 < self.scale[0] <= self.scale[1]:
+            raise InputError(f"data.augment.scale must satisfy 0 < min <= max, got {list(self.scale)}")
+        if not 0.0 <= self.vflip <= 1.0:
+            raise InputError(f"data.augment.vflip is a probability, got {self.vflip}")
         self.augment = _photometric_config(photo) if photo else None
         perturb = dict(cfg.data.perturb)
         enabled = bool(perturb.pop("enabled", True))
         self.perturb = _photometric_config(perturb) if cfg.stage == 2 and enabled else None
 
     def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-        from las2.data.augmentation import photometric, random_crop
+        from las2.data.augmentation import photometric, random_crop, random_scale, random_vflip
 
+        if self.scale is not None:
+            sample = random_scale(sample, rng, self.scale, self.stretch, min_size=self.crop)
+        if self.vflip > 0:
+            sample = random_vflip(sample, rng, self.vflip)
         sample = random_crop(sample, self.crop, rng)
         if self.augment is not None:
             sample = photometric(sample, rng, self.augment)

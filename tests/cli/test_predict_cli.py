@@ -188,3 +188,8 @@ def test_demo_runs_offline(tmp_path: Path, capsys) -> None:
     epe = float(out.split("EPE:")[1].split()[0])
     assert np.isfinite(epe) and epe > 0
     assert (tmp_path / "motorcycle_disp.pfm").is_file()
+    from las2.models.pretrained import default_weights
+
+    if default_weights("las2-s") is not None:  # the shipped weights, not random ones, and they work
+        assert "shipped default weights" in out and "untrained" not in out
+        assert epe < 2.6

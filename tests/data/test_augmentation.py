@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from las2.data.augmentation import PhotometricConfig, StereoAugmentation, photometric, random_crop
+from las2.data.augmentation import (
+    PhotometricConfig,
+    StereoAugmentation,
+    photometric,
+    random_crop,
+    random_scale,
+    random_vflip,
+)
 
 _IDENTITY = dict(brightness=(1, 1), contrast=(1, 1), saturation=(1, 1), hue=(0, 0), gamma=None, blur_prob=0.0,
                  asymmetric_prob=0.0)  # fmt: skip
@@ -139,3 +146,75 @@ def test_stereo_augmentation_reproducible():
 @pytest.mark.parametrize("size", [(384, 768)])
 def test_default_crop_size(size):
     assert StereoAugmentation().crop_size == size
+
+
+def _plane_sample(h: int = 40, w: int = 80, d0: float = 6.0, slope: float = 0.05) -> dict:
+    """A textured fronto-slanted plane: right(x - d(x)) = left(x) for d(x) = d0 + slope·x."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    disp = d0 + slope * xx
+    tex = lambda u: (127 + 100 * np.sin(u / 3.0)).astype(np.uint8)  # noqa: E731
+    left = np.dstack([tex(xx + 2 * yy)] * 3)
+    # right pixel xr shows the left pixel xl with xl - d(xl) = xr  →  xl = (xr + d0) / (1 - slope)
+    right = np.dstack([tex((xx + d0) / (1 - slope) + 2 * yy)] * 3)
+    return {"left": left, "right": right, "disparity": disp, "valid": xx % 2 == 0, "nonocc": None,
+            "meta": {"name": "plane"}}  # fmt: skip
+
+
+def test_scale_multiplies_disparity_by_the_horizontal_factor():
+    s = _plane_sample()
+    for seed in range(6):
+        out = random_scale(s, np.random.default_rng(seed), (0.5, 2.0), stretch=0.2)
+        h, w = out["left"].shape[:2]
+        sy, sx = out["meta"]["scale"]
+        assert out["right"].shape == out["left"].shape and out["disparity"].shape == (h, w) == out["valid"].shape
+        assert sy == pytest.approx(h / 40) and sx == pytest.approx(w / 80)
+        # nearest sampling: every output value is an input value times sx, at the matching position
+        xs = (np.arange(w) + 0.5) * 80 / w - 0.5
+        expected = (6.0 + 0.05 * np.clip(np.round(xs), 0, 79)) * sx
+        np.testing.assert_allclose(out["disparity"][h // 2], expected, atol=0.05 * sx + 1e-4)
+        assert out["valid"].dtype == bool and 0.3 < out["valid"].mean() < 0.7
+        assert out["nonocc"] is None
+    assert s["left"].shape == (40, 80, 3)  # input untouched
+
+
+def test_scale_keeps_the_result_at_least_min_size():
+    s = _plane_sample()
+    for seed in range(5):
+        out = random_scale(s, np.random.default_rng(seed), (0.25, 0.5), min_size=(32, 64))
+        assert out["left"].shape[0] >= 32 and out["left"].shape[1] >= 64
+    with pytest.raises(ValueError):
+        random_scale(s, np.random.default_rng(0), (2.0, 1.0))
+
+
+def test_scaled_pair_still_matches():
+    """After rescaling, warping the right view by the scaled disparity still reproduces the left view."""
+    s = _plane_sample(h=32, w=160)
+    out = random_scale(s, np.random.default_rng(3), (1.5, 1.5))
+    left, right, disp = (out[k].astype(np.float32) for k in ("left", "right", "disparity"))
+    h, w = disp.shape
+    xs = np.arange(w)[None, :] - disp
+    ok = (xs >= 0) & (xs <= w - 1)
+    x0 = np.clip(np.floor(xs).astype(int), 0, w - 2)
+    t = xs - x0
+    rows = np.arange(h)[:, None]
+    warped = (1 - t) * right[rows, x0, 0] + t * right[rows, x0 + 1, 0]
+    err = np.abs(warped - left[..., 0])[ok][:, None]
+    assert np.median(err) < 12.0  # a misscaled disparity (e.g. not multiplied) gives errors near 60+
+    xs_bad = np.arange(w)[None, :] - disp / 1.5
+    x0b = np.clip(np.floor(xs_bad).astype(int), 0, w - 2)
+    tb = xs_bad - x0b
+    warped_bad = (1 - tb) * right[rows, x0b, 0] + tb * right[rows, x0b + 1, 0]
+    assert np.median(np.abs(warped_bad - left[..., 0])[ok]) > 3 * np.median(err)
+
+
+def test_vflip_flips_everything_together():
+    s = _coded_sample()
+    flipped = [random_vflip(s, np.random.default_rng(seed), 0.5) for seed in range(20)]
+    assert {f["meta"]["vflip"] for f in flipped} == {True, False}
+    for f in flipped:
+        ref = (
+            s if not f["meta"]["vflip"] else {k: s[k][::-1] for k in ("left", "right", "disparity", "valid", "nonocc")}
+        )
+        for key in ("left", "right", "disparity", "valid", "nonocc"):
+            np.testing.assert_array_equal(f[key], ref[key], err_msg=key)
+        np.testing.assert_array_equal(f["disparity"] % 1000, f["left"][..., 0])

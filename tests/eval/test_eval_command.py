@@ -38,7 +38,7 @@ def _finite_metrics(doc):
     return all(v is not None and math.isfinite(v) for v in doc["metrics"].values())
 
 
-@pytest.mark.parametrize("name", sorted(PROTOCOLS))
+@pytest.mark.parametrize("name", sorted(set(PROTOCOLS) - {"real-mix"}))
 def test_eval_sgbm_on_fake_benchmark_writes_outputs(tmp_path, name, capsys):
     root = tmp_path / "data"
     fabricate.write_fake_dataset(name, root, num_samples=2, height=48, width=96)
@@ -115,3 +115,65 @@ def test_real_samples_sgbm_finite_and_ground_truth_zero(shared_dir, tmp_path, na
     scored = doc["per_image"][0]["scored_pixels"]
     sample = ds[0]
     assert 0 < scored <= int(np.count_nonzero(sample["valid"]))
+
+
+def _fake_real_mix(root):
+    from las2.eval.benchmarks import REAL_MIX_PARTS
+
+    for i, (name, folder) in enumerate(REAL_MIX_PARTS):
+        fabricate.write_fake_dataset(name, root / folder, num_samples=1, height=48, width=96, seed=i)
+
+
+def test_real_mix_gathers_parts_and_skimage(tmp_path):
+    _fake_real_mix(tmp_path)
+    ds = load_benchmark("real-mix", tmp_path)
+    names = [ds[i]["meta"]["name"] for i in range(len(ds))]
+    assert len(ds) == 4 and names[-1] == "skimage/Motorcycle"
+    assert [n.split("/")[0] for n in names[:3]] == ["middlebury-q", "eth3d", "kitti2015"]
+    moto = ds[3]
+    assert moto["left"].shape == (500, 741, 3) and moto["disparity"].shape == (500, 741)
+    assert 0.9 < moto["valid"].mean() < 1.0  # the unknown (inf) pixels are not valid
+    res = evaluate(GroundTruthMatcher(ds), ds, get_protocol("real-mix"), progress=False)
+    assert res.counts["evaluated"] == 4 and all(v == 0.0 for v in res.metrics.values())
+    # a missing part is left out, not an error; nothing at all (and no skimage) is
+    (tmp_path / "lone").mkdir()
+    only_skimage = load_benchmark("real-mix", tmp_path / "lone")
+    assert len(only_skimage) == 1 and len(only_skimage.missing) == 3
+    with pytest.raises(DatasetError, match="holds none"):
+        load_benchmark("real-mix", tmp_path / "lone", include_skimage=False)
+
+
+def test_real_mix_scores_bad2_everywhere(tmp_path):
+    proto = get_protocol("real-mix")
+    assert proto.metrics == ("bad2.0", "epe") and proto.use_nonocc
+
+
+def test_sgbm_ground_truth_range_uses_each_images_range(tmp_path):
+    from las2.eval.matchers import GroundTruthRangeSGBM
+
+    _fake_real_mix(tmp_path)
+    ds = load_benchmark("real-mix", tmp_path, include_skimage=False)
+    oracle = GroundTruthRangeSGBM()
+    with pytest.raises(TypeError, match="ground truth"):
+        oracle.predict(ds[0]["left"], ds[0]["right"])
+    sample = ds[0]
+    pred = oracle.predict_sample(sample)
+    gt, valid = sample["disparity"], sample["valid"] & np.isfinite(sample["disparity"]) & (sample["disparity"] > 0)
+    assert oracle.last_range == pytest.approx((float(gt[valid].min()), float(gt[valid].max())))
+    assert pred.disparity.shape == gt.shape
+    out = tmp_path / "out"
+    assert _run("--dataset", "real-mix", "--root", tmp_path, "--model", "sgbm", "--sgbm-range", "gt",
+                "--save-dir", out) == 0  # fmt: skip
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["model"] == "sgbm-gt-range" and doc["counts"]["evaluated"] == 4 and _finite_metrics(doc)
+    from las2.errors import InputError
+
+    with pytest.raises(InputError, match="sgbm only"):
+        _run("--dataset", "real-mix", "--root", tmp_path, "--model", "las2-s", "--sgbm-range", "gt")
+
+
+def test_real_mix_on_shared_samples(shared_dir, tmp_path):
+    ds = load_benchmark("real-mix", shared_dir / "data")
+    assert len(ds) == 4 and not ds.missing
+    names = [ds[i]["meta"]["name"] for i in range(len(ds))]
+    assert names == ["middlebury-q/Motorcycle", "eth3d/playground_1l", "kitti2015/000046_10", "skimage/Motorcycle"]

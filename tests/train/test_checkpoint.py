@@ -90,3 +90,37 @@ def test_periodic_link_keeps_its_content_when_last_is_replaced(tmp_path):
     C.save_atomic({"format": C.FORMAT, "version": 1, "step": 5}, last)
     assert C.load_checkpoint(tmp_path / "step-00000004.pt")["step"] == 4
     assert C.load_checkpoint(last)["step"] == 5
+
+
+def test_release_casts_to_fp16_and_loads(tmp_path):
+    import las2
+    from las2.train.release import main as release_main
+    from las2.train.release import release_weights
+
+    torch.manual_seed(0)
+    model = las2.create_model("las2-s")
+    src = tmp_path / "w.safetensors"
+    from las2.train.checkpoint import save_weights_atomic
+
+    save_weights_atomic(model.state_dict(), src, {})
+    out = tmp_path / "release.safetensors"
+    summary = release_weights(src, out, "las2-s", metadata={"stages": "1,2,3"})
+    from safetensors import safe_open
+
+    with safe_open(str(out), "pt") as f:
+        meta = f.metadata()
+        dtypes = {f.get_tensor(k).dtype for k in f.keys()}
+    assert meta["model"] == "las2-s" and meta["dtype"] == "float16" and meta["stages"] == "1,2,3"
+    assert torch.float16 in dtypes and torch.float32 not in dtypes
+    assert summary["bytes"] < 0.55 * src.stat().st_size and 0 < summary["max_abs_rounding"] < 1e-2
+    reloaded = las2.create_model("las2-s", weights=out)  # fp16 file → fp32 model
+    ref = model.state_dict()
+    for k, v in reloaded.state_dict().items():
+        if v.is_floating_point():
+            assert v.dtype == torch.float32
+            torch.testing.assert_close(v, ref[k], atol=1e-2, rtol=1e-3)
+    with pytest.raises(Exception, match="las2-m|blocks|expects"):
+        release_weights(src, tmp_path / "bad.safetensors", "las2-m")
+    assert release_main([str(src), str(tmp_path / "c.safetensors"), "--model", "las2-s", "--meta", "a=b"]) == 0
+    with pytest.raises(SystemExit):
+        release_main([str(src), str(tmp_path / "d.safetensors"), "--model", "las2-s", "--meta", "novalue"])
