@@ -39,16 +39,17 @@ _OFF: dict[str, Any] = dict(
     fast_upsample=False,
     fast_h=False,
 )  # reuse_buffers stays on: it only matters together with gemm_blocks
-_ALL: dict[str, Any] = dict(
-    fold_bn=True,
-    gemm_blocks=True,
-    fast_norm=True,
-    gemm_1x1=True,
-    channels_last=True,
-    fast_correlation="band",
-    fast_upsample=True,
-    fast_h=True,
-)
+
+
+def _defaults() -> dict[str, Any]:
+    """The default (all on) value of each option that ``_OFF`` switches off."""
+    from las2.deploy.inference import InferenceOptions
+
+    defaults = InferenceOptions()
+    return {name: getattr(defaults, name) for name in _OFF}
+
+
+_ALL: dict[str, Any] = _defaults()
 
 
 def _cumulative(*names: str) -> dict[str, Any]:

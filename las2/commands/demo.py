@@ -23,29 +23,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
 
 
-def load_demo_pair():
-    """(left uint8 H×W×3, right uint8 H×W×3, ground-truth disparity float32 H×W with inf = unknown)."""
-    try:
-        from skimage.data import stereo_motorcycle
-    except ImportError as exc:  # pragma: no cover - scikit-image is a dependency
-        from las2.errors import InputError
-
-        raise InputError("las2 demo needs scikit-image (pip install scikit-image)") from exc
-    return stereo_motorcycle()
-
-
 def run(args: argparse.Namespace) -> int:
     import time
     import warnings
 
-    import numpy as np
-
     from las2.api import StereoMatcher
     from las2.commands.predict import write_outputs
+    from las2.eval.benchmarks import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
     from las2.models.pretrained import default_model
 
-    left, right, gt = load_demo_pair()
+    pair = skimage_motorcycle_sample()
+    left, right, gt, valid = pair["left"], pair["right"], pair["disparity"], pair["valid"]
     model = args.model or default_model()
     weights = None if args.weights in ("random", "none") else args.weights
     with warnings.catch_warnings():
@@ -59,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = matcher.predict(left, right)
     elapsed = time.perf_counter() - start
-    valid = np.isfinite(gt) & (gt > 0)
     out_dir = Path(args.output_dir)
     written = write_outputs(
         out_dir,

@@ -241,12 +241,6 @@ def groupwise_volume_pixels(left: Tensor, right: Tensor, num_disp: int, num_grou
     return volume
 
 
-def _pool_columns(t: Tensor) -> Tensor:
-    """Average adjacent pairs along the last axis (⌊n/2⌋ outputs)."""
-    n = t.shape[-1] // 2 * 2
-    return (t[..., 0:n:2] + t[..., 1:n:2]) * 0.5
-
-
 class FastHRunner(nn.Module):
     """Test-mode LAS2-H pass on transformed modules: ``run(left, right, iters)`` →
     (full-res disparity B×1×H×W px, initial quarter disparity B×1×h×w, its softmax B×D×h×w).
@@ -279,7 +273,7 @@ class FastHRunner(nn.Module):
     def run(self, left: Tensor, right: Tensor, iters: int) -> tuple[Tensor, Tensor, Tensor]:
         from las2.deploy.fast_ops import softmax_context_upsample
         from las2.models.las2 import check_input_size
-        from las2.models.lookup import all_pairs_correlation, column_index
+        from las2.models.lookup import all_pairs_correlation, column_index, pool_pairs
         from las2.models.upsampling import disparity_regression
 
         m = self.model
@@ -307,8 +301,8 @@ class FastHRunner(nn.Module):
         # all-pairs levels: A_l = left · pool^l(right) / C, as N×1×1×(w / 2^l) arrays per pixel
         right_levels = [right_p2.float()]
         for _ in range(1, m.config.levels):
-            geometry.append(_pool_columns(geometry[-1]))
-            right_levels.append(_pool_columns(right_levels[-1]))
+            geometry.append(pool_pairs(geometry[-1]))
+            right_levels.append(pool_pairs(right_levels[-1]))
         pairs = [all_pairs_correlation(left_p2, r).reshape(n, 1, 1, -1) for r in right_levels]
         del right_levels, right_p2, feats_l
         columns = column_index(init_disp)

@@ -159,9 +159,6 @@ class InferenceModel(nn.Module):
             return image.contiguous(memory_format=torch.channels_last)
         return image
 
-    def _layout(self, image: Tensor) -> Tensor:
-        return image.contiguous(memory_format=torch.channels_last) if self.options.channels_last else image
-
     def _feed_forward(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """S/M/L test pass → (full-res disparity B×1×H×W, quarter disparity B×1×h×w, quarter confidence)."""
         from las2.models.cost_volume import correlation_volume
@@ -171,21 +168,21 @@ class InferenceModel(nn.Module):
         m = self.model
         opts = self.options
         check_input_size(left, right)
-        left_n = self._layout(m.normalize(left))
+        left_n = self._prepare(m.normalize(left))
         if opts.batch_views:
             b = left.shape[0]
-            both = m.fnet(torch.cat([left_n, self._layout(m.normalize(right))], dim=0))
+            both = m.fnet(torch.cat([left_n, self._prepare(m.normalize(right))], dim=0))
             feats_l = [f[:b] for f in both]
             right_p2 = both[0][b:]
             del both
         else:
             # Only p2 of the right view is needed: its other levels and normalized image are dropped early.
-            right_p2 = m.fnet(self._layout(m.normalize(right)))[0]
+            right_p2 = m.fnet(self._prepare(m.normalize(right)))[0]
             feats_l = m.fnet(left_n)
         correlation = _CORRELATIONS.get(opts.fast_correlation or "", correlation_volume)
         cost = correlation(feats_l[0], right_p2, m.num_disp)
         del right_p2
-        cost = self._layout(cost) if opts.channels_last else cost.contiguous()
+        cost = self._prepare(cost) if opts.channels_last else cost.contiguous()
         logits = m.cost_agg(cost, feats_l)
         del cost
         if opts.graph_ops:

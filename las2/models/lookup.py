@@ -31,7 +31,7 @@ def all_pairs_correlation(left: Tensor, right: Tensor) -> Tensor:
     return torch.matmul(left.permute(0, 2, 3, 1), right.permute(0, 2, 1, 3)) / channels
 
 
-def _pool_pairs(volume: Tensor) -> Tensor:
+def pool_pairs(volume: Tensor) -> Tensor:
     """Average adjacent pairs along the last axis: N×C×1×n → N×C×1×⌊n/2⌋ (avg_pool2d kernel and stride [1, 2])."""
     n = volume.shape[-1] // 2 * 2
     return (volume[..., 0:n:2] + volume[..., 1:n:2]) * 0.5
@@ -73,8 +73,8 @@ class GeometryEncodingVolume:
         self.geometry = [geometry]
         self.pairs = [pairs]
         for _ in range(1, num_levels):
-            self.geometry.append(_pool_pairs(self.geometry[-1]))
-            self.pairs.append(_pool_pairs(self.pairs[-1]))
+            self.geometry.append(pool_pairs(self.geometry[-1]))
+            self.pairs.append(pool_pairs(self.pairs[-1]))
 
     @property
     def channels(self) -> int:
