@@ -14,6 +14,7 @@ Usage::
     python benchmarks/cpu_speed.py                      # S, M, L (and H when registered), all variants
     python benchmarks/cpu_speed.py --models s --rounds 5 --variants eager optimized onnxruntime
     python benchmarks/cpu_speed.py --memory --models s m
+    python benchmarks/cpu_speed.py --memory --models s --weights las2/assets/las2_s.safetensors
 """
 
 from __future__ import annotations
@@ -85,6 +86,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "no_fast_h": ("all but the LAS2-H fast pass (H: its own forward)", {**_ALL, "fast_h": False}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
     "onnxruntime": ("onnxruntime 2 threads, fp32 graph of las2 export", None),
+    "onnxruntime_own_ops": ("onnxruntime 2 threads, the model's own operations (graph_ops=False)", None),
 }
 ONNX_EXPORTER = "auto"  # set from --onnx-exporter
 DEFAULT_VARIANTS = [
@@ -122,10 +124,17 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
                 return model(left, right, test_mode=True)
 
         return run_inference_mode
-    if variant == "onnxruntime":
+    if variant in ("onnxruntime", "onnxruntime_own_ops"):
         from las2.deploy.onnx import OnnxMatcher, export_onnx
 
-        path = export_onnx(model, tmp / f"{id(model)}.onnx", height, width, exporter=ONNX_EXPORTER)
+        path = export_onnx(
+            model,
+            tmp / f"{id(model)}-{variant}.onnx",
+            height,
+            width,
+            exporter=ONNX_EXPORTER,
+            graph_ops=variant == "onnxruntime",
+        )
         session = OnnxMatcher(path, threads=threads)
         left_np, right_np = left.numpy(), right.numpy()
         return lambda: session.run(left_np, right_np)
@@ -188,7 +197,7 @@ torch.set_num_threads(int(sys.argv[4]))
 after_torch = rss()["VmRSS"]
 name, variant, size = sys.argv[1], sys.argv[2], sys.argv[3]
 h, w = (int(v) for v in size.split("x"))
-model = las2.create_model(name)
+model = las2.create_model(name, weights=sys.argv[5] or None)
 if variant == "optimized":
     from las2.deploy.inference import optimize_for_inference
     model = optimize_for_inference(model, inplace=True)
@@ -205,10 +214,12 @@ print(json.dumps({
 """
 
 
-def measure_memory(name: str, variant: str, height: int, width: int, threads: int) -> dict[str, float]:
-    """Peak RSS of inference in a fresh interpreter (see the module docstring)."""
+def measure_memory(
+    name: str, variant: str, height: int, width: int, threads: int, weights: str = ""
+) -> dict[str, float]:
+    """Peak RSS of inference in a fresh interpreter (see the module docstring); ``weights``: a file to load."""
     result = subprocess.run(
-        [sys.executable, "-c", MEMORY_CHILD, name, variant, f"{height}x{width}", str(threads)],
+        [sys.executable, "-c", MEMORY_CHILD, name, variant, f"{height}x{width}", str(threads), weights],
         capture_output=True,
         text=True,
         check=True,
@@ -234,6 +245,9 @@ def main(argv: list[str] | None = None) -> int:
         help="for the onnxruntime row",
     )
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    parser.add_argument(
+        "--weights", default="", help="--memory: load this checkpoint (give one model; default: random weights)"
+    )
     args = parser.parse_args(argv)
     global ONNX_EXPORTER
     ONNX_EXPORTER = args.onnx_exporter
@@ -250,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---:|---:|---:|---:|---:|")
         for name in names:
             for variant in ("original", "optimized"):
-                r = measure_memory(name, variant, args.height, args.width, args.threads)
+                r = measure_memory(name, variant, args.height, args.width, args.threads, args.weights)
                 results[f"{name}/{variant}"] = r
                 print(
                     f"| {name} | {variant} | {r['baseline_import_las2_mb']:.0f} "

@@ -109,6 +109,11 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
             from las2.deploy.fuse import fold_batchnorm
 
             fold_batchnorm(net)
+        if graph_ops and not fp16 and _is_iterative(model):
+            # H: gathers instead of GridSample, merged GRU gates, loop-invariant context conv hoisted.
+            from las2.deploy.h_graph import GraphH
+
+            net = GraphH(net).eval()
     if fp16:
         net = net.half()
     if iters is not None and not _is_iterative(model):
@@ -144,9 +149,11 @@ def export_onnx(
             ``"torchscript"`` (``dynamo=False``, any opset ≥ 16) or ``"auto"``: dynamo for opset ≥ 18,
             torchscript below (torch's own down-conversion from 18 cannot convert Pad).
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
-        graph_ops: S/M/L only: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
+        graph_ops: S/M/L: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
             volume is one MatMul + Gather and whose softmaxes are explicit (≈2× faster in onnxruntime than the
-            model's 48-step loop and channel-axis Softmax); False exports the model's own operations.
+            model's 48-step loop and channel-axis Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
+            (gathers instead of GridSample, merged GRU gates; ≈1.25× faster in onnxruntime). False exports
+            the model's own operations.
         verbose: show the exporter's progress messages and warnings.
     Returns:
         The written path. The file's opset is checked to be the requested one.

@@ -132,11 +132,9 @@ def load_weights(
                 parts.append(f"{label}: {shown}")
         raise CheckpointError(f"{source} does not fit {model_name}: " + "; ".join(parts))
     usable = {k: v for k, v in state.items() if k in mine and v.shape == mine[k].shape}
-    converted = {
-        k: (v.to(mine[k].dtype) if v.is_floating_point() and mine[k].is_floating_point() else v)
-        for k, v in usable.items()
-    }
-    model.load_state_dict(converted, strict=strict)
+    # load_state_dict copies each tensor into the existing parameter with Tensor.copy_, which casts the dtype
+    # (fp16 checkpoints into fp32 models): no converted copy of the whole state dict is made.
+    model.load_state_dict(usable, strict=strict)
     return LoadReport(source=source, missing_keys=missing, unexpected_keys=unexpected)
 
 

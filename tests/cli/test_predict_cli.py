@@ -192,4 +192,4 @@ def test_demo_runs_offline(tmp_path: Path, capsys) -> None:
 
     if default_weights("las2-s") is not None:  # the shipped weights, not random ones, and they work
         assert "shipped default weights" in out and "untrained" not in out
-        assert epe < 2.6
+        assert epe < 2.2
