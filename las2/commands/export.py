@@ -49,7 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--exporter",
         choices=("auto", "dynamo", "torchscript"),
         default="auto",
-        help="torch.onnx.export backend: dynamo (opset >= 18), torchscript, or auto (dynamo for opset >= 18)",
+        help="torch.onnx.export backend: dynamo (opset >= 18), torchscript (opset 16-20), or auto "
+        "(torchscript up to opset 20: faster graphs in onnxruntime; else dynamo)",
     )
     parser.add_argument("--left", default=None, help="left image of the check pair (default: embedded pair)")
     parser.add_argument("--right", default=None, help="right image of the check pair")

@@ -3,7 +3,8 @@
 The exported graph takes ``left``, ``right``: float32 B×3×H×W RGB in 0..255 (H, W multiples of 32) and returns
 ``disparity`` (float32 B×1×H×W, px, left view) and ``confidence`` (float32 B×1×H×W in [0, 1]), i.e. exactly
 ``model.infer(left, right)``. LAS2-H is exported at a fixed iteration count. Export uses the stock
-``torch.onnx.export`` (the torch.export-based exporter, which needs ``onnxscript``); nothing is patched.
+``torch.onnx.export``: its TorchScript exporter up to opset 20 (faster graphs in onnxruntime), the
+torch.export-based one (``dynamo=True``, needs ``onnxscript``) above or on request; nothing is patched.
 
 - Fixed size (default): batch 1 and the given H×W are baked in (the fastest graph for TensorRT).
 - ``dynamic=True``: batch, height and width are symbolic; height ∈ [64, 4096] and width ∈ [192, 8192], both
@@ -31,6 +32,7 @@ from las2.errors import InputError, Las2Error
 DEFAULT_OPSET = 18
 MIN_OPSET = 16  # GridSample (LAS2-H) needs 16
 DYNAMO_MIN_OPSET = 18  # the torch.export-based exporter's native opset
+TORCHSCRIPT_MAX_OPSET = 20  # the newest opset torch's TorchScript exporter writes
 FP32_TOLERANCE = 1e-3  # px, max abs difference onnxruntime vs PyTorch in fp32
 FP16_TOLERANCE = 1.0  # px, max abs difference of the fp16 graph vs the fp32 PyTorch model (see docs)
 DYNAMIC_HEIGHT = (64, 4096)
@@ -146,8 +148,10 @@ def export_onnx(
         fp16: float16 weights and activations (float32 inputs/outputs).
         iters: GRU iterations baked into a LAS2-H graph (default: the model's own, 4).
         exporter: ``"dynamo"`` (``torch.onnx.export(dynamo=True)``, torch's default, opset ≥ 18),
-            ``"torchscript"`` (``dynamo=False``, any opset ≥ 16) or ``"auto"``: dynamo for opset ≥ 18,
-            torchscript below (torch's own down-conversion from 18 cannot convert Pad).
+            ``"torchscript"`` (``dynamo=False``, opset 16–20) or ``"auto"``: torchscript up to opset 20 (its
+            graphs run 1.17× (S) and 1.18× (H) faster in onnxruntime: GELU stays one fusable pattern; and
+            torch's down-conversion from 18 cannot convert Pad), dynamo above 20 and for ``fp16`` exports of
+            the model's own operations.
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
         graph_ops: S/M/L: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
             volume is one MatMul + Gather and whose softmaxes are explicit (≈2× faster in onnxruntime than the
@@ -161,7 +165,8 @@ def export_onnx(
     if opset < MIN_OPSET:
         raise InputError(f"opset must be at least {MIN_OPSET} (GridSample), got {opset}")
     if exporter == "auto":
-        exporter = "dynamo" if opset >= DYNAMO_MIN_OPSET else "torchscript"
+        needs_dynamo = opset > TORCHSCRIPT_MAX_OPSET or (fp16 and not graph_ops and opset >= DYNAMO_MIN_OPSET)
+        exporter = "dynamo" if needs_dynamo else "torchscript"
     if exporter not in ("dynamo", "torchscript"):
         raise InputError(f"exporter must be 'auto', 'dynamo' or 'torchscript', got {exporter!r}")
     if fp16 and not _is_feed_forward(model):
@@ -177,6 +182,10 @@ def export_onnx(
     _require_onnx(exporter)
     import onnx
 
+    if exporter == "torchscript" and opset > TORCHSCRIPT_MAX_OPSET:
+        raise InputError(
+            f"the TorchScript exporter writes opset {TORCHSCRIPT_MAX_OPSET} at most; use exporter='dynamo'"
+        )
     if exporter == "dynamo" and opset < DYNAMO_MIN_OPSET:
         raise InputError(f"the dynamo exporter writes opset {DYNAMO_MIN_OPSET} or newer; use exporter='torchscript'")
     _check_size(height, width, dynamic)

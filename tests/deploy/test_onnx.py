@@ -77,6 +77,33 @@ def test_export_rejects_bad_sizes_and_opsets(model_s, tmp_path):
         export_onnx(model_s, tmp_path / "x.onnx", 64, 128, dynamic=True)
     with pytest.raises(InputError, match="fp16"):
         export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=17, fp16=True, graph_ops=False)
+    with pytest.raises(InputError, match="TorchScript exporter writes opset 20 at most"):
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=21, exporter="torchscript")
+
+
+@pytest.mark.parametrize(
+    ("opset", "extra", "expected"),
+    [
+        (17, {}, "torchscript"),
+        (18, {}, "torchscript"),
+        (20, {}, "torchscript"),
+        (21, {}, "dynamo"),
+        (18, {"fp16": True, "graph_ops": False}, "dynamo"),
+    ],
+)
+def test_auto_exporter_choice(model_s, tmp_path, monkeypatch, opset, extra, expected):
+    """auto: the TorchScript exporter up to opset 20 (faster onnxruntime graphs), dynamo above or where needed."""
+    import las2.deploy.onnx as onnx_module
+    from las2.errors import Las2Error
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("not exporting in this test")
+
+    monkeypatch.setattr(onnx_module, "_export_torchscript", refuse)
+    monkeypatch.setattr(onnx_module, "_export_dynamo", refuse)
+    monkeypatch.setattr(onnx_module, "_require_onnx", lambda exporter: None)
+    with pytest.raises(Las2Error, match=rf"\({expected} exporter\)"):
+        export_onnx(model_s, tmp_path / "x.onnx", 64, 256, opset=opset, **extra)
 
 
 def test_fp16_export_of_h_is_refused_with_advice(tmp_path):
