@@ -29,7 +29,7 @@ def gather_linear(volume: Tensor, positions: Tensor) -> Tensor:
     """1-D linear interpolation of each pixel's arrays at given positions, zero outside [0, n − 1].
 
     The values of ``las2.models.lookup._sample`` (bilinear ``grid_sample``, ``align_corners=True``, zero
-    padding, on N×C×1×n) to float rounding, from two gathers instead of a GridSample.
+    padding, on N×C×1×n) to float rounding, from one gather of both neighbours instead of a GridSample.
 
     Args:
         volume: N×C×n, one C×n array per pixel.

@@ -30,7 +30,7 @@ import numpy as np
 from las2.errors import InputError, Las2Error
 
 DEFAULT_OPSET = 18
-MIN_OPSET = 16  # GridSample (LAS2-H) needs 16
+MIN_OPSET = 16  # GridSample (LAS2-H exported with its own operations) needs 16
 DYNAMO_MIN_OPSET = 18  # the torch.export-based exporter's native opset
 TORCHSCRIPT_MAX_OPSET = 20  # the newest opset torch's TorchScript exporter writes
 FP32_TOLERANCE = 1e-3  # px, max abs difference onnxruntime vs PyTorch in fp32
@@ -156,7 +156,7 @@ def export_onnx(
         graph_ops: S/M/L: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
             volume is one MatMul + Gather and whose softmaxes are explicit (≈2× faster in onnxruntime than the
             model's 48-step loop and channel-axis Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
-            (gathers instead of GridSample, merged GRU gates; ≈1.25× faster in onnxruntime). False exports
+            (gathers instead of GridSample, merged GRU gates; 1.32× faster in onnxruntime). False exports
             the model's own operations.
         verbose: show the exporter's progress messages and warnings.
     Returns:
