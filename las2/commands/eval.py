@@ -78,9 +78,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             from las2.models.sgbm import SGBMMatcher
 
-            matcher = SGBMMatcher(max_disp=int(round(args.max_disp)))
-            if args.threads:
-                matcher._cv.setNumThreads(int(args.threads))
+            matcher = SGBMMatcher(max_disp=int(round(args.max_disp)), threads=args.threads)
             model_name = "sgbm"
     else:
         matcher = build_matcher(args)

@@ -12,7 +12,6 @@ onnxruntime profile of the model's own graph at 384×1248 (``benchmarks/ort_prof
 - the update step (:class:`GraphUpdateStep`): each ConvGRU's z and r convolutions are one convolution with twice
   the outputs, and the constant context input's share of the first GRU convolution is computed once per pass
   instead of at every iteration (ONNX has no loop-invariant hoisting);
-- the pyramids' pair averages are a reshape and a mean (:func:`pool_pairs_mean`, not strided slices);
 - the mask head runs for the last iteration only.
 
 Outputs equal ``LAS2H.infer``'s to float rounding (the export check bounds the difference at 1e-3 px).
@@ -49,16 +48,6 @@ def gather_linear(volume: Tensor, positions: Tensor) -> Tensor:
     index = torch.cat([index0, index1], dim=-1).to(torch.int64).expand(n_pix, channels, 2 * taps)
     both = torch.gather(volume, 2, index)
     return both[..., :taps] * w0 + both[..., taps:] * w1
-
-
-def pool_pairs_mean(volume: Tensor) -> Tensor:
-    """Average adjacent pairs along the last axis: N×C×n → N×C×⌊n/2⌋, as a reshape and a ReduceMean.
-
-    The values of :func:`las2.models.lookup.pool_pairs` (whose strided slices are slow Slice nodes in
-    onnxruntime).
-    """
-    n_pix, channels, n = volume.shape
-    return volume[..., : n // 2 * 2].reshape(n_pix, channels, n // 2, 2).mean(dim=-1)
 
 
 class GraphUpdateStep(nn.Module):
@@ -173,7 +162,7 @@ class GraphH(nn.Module):
         from las2.models.cost_volume import groupwise_correlation
         from las2.models.las2 import check_input_size
         from las2.models.las2_h import check_iters
-        from las2.models.lookup import all_pairs_correlation, column_index
+        from las2.models.lookup import all_pairs_correlation, column_index, pool_pairs
 
         m = self.model
         iters = check_iters(m.iters if iters is None else iters)
@@ -194,8 +183,8 @@ class GraphH(nn.Module):
         geometry = [group_volume.permute(0, 3, 4, 1, 2).reshape(n, g, d)]
         pairs = [all_pairs_correlation(left_p2, right_p2).reshape(n, 1, w)]
         for _ in range(1, m.config.levels):
-            geometry.append(pool_pairs_mean(geometry[-1]))
-            pairs.append(pool_pairs_mean(pairs[-1]))
+            geometry.append(pool_pairs(geometry[-1]))
+            pairs.append(pool_pairs(pairs[-1]))
         columns = column_index(init_disp)
         inp_part = self.step.context_part(inp)
         disp = init_disp

@@ -111,7 +111,7 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
             from las2.deploy.fuse import fold_batchnorm
 
             fold_batchnorm(net)
-        if graph_ops and not fp16 and _is_iterative(model):
+        if graph_ops and _is_iterative(model):
             # H: gathers instead of GridSample, merged GRU gates, loop-invariant context conv hoisted.
             from las2.deploy.h_graph import GraphH
 

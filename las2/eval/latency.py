@@ -270,10 +270,8 @@ class _CpuPeak:
 def _measure_sgbm(height: int, width: int, warmup: int, runs: int, threads: int | None, seed: int) -> dict[str, Any]:
     from las2.models.sgbm import SGBMMatcher
 
-    matcher = SGBMMatcher()
+    matcher = SGBMMatcher(threads=threads)
     cv = matcher._cv
-    if threads is not None:
-        cv.setNumThreads(int(threads))
     rng = np.random.default_rng(seed)
     left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
     right = np.roll(left, -16, axis=1)

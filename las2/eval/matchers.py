@@ -36,14 +36,12 @@ class GroundTruthRangeSGBM:
         if sample.get("valid") is not None:
             known &= np.asarray(sample["valid"], dtype=bool)
         if not known.any():
-            matcher = SGBMMatcher(**self.sgbm_kwargs)
+            matcher = SGBMMatcher(threads=self.threads, **self.sgbm_kwargs)
             self.last_range = None
         else:
             lo, hi = max(0.0, float(gt[known].min())), float(gt[known].max())
-            matcher = SGBMMatcher.for_range(lo, hi, **self.sgbm_kwargs)
+            matcher = SGBMMatcher.for_range(lo, hi, threads=self.threads, **self.sgbm_kwargs)
             self.last_range = (lo, hi)
-        if self.threads:
-            matcher._cv.setNumThreads(int(self.threads))
         return matcher.predict(sample["left"], sample["right"])
 
     def predict(self, left: Any, right: Any) -> Any:

@@ -32,9 +32,12 @@ def all_pairs_correlation(left: Tensor, right: Tensor) -> Tensor:
 
 
 def pool_pairs(volume: Tensor) -> Tensor:
-    """Average adjacent pairs along the last axis: N×C×1×n → N×C×1×⌊n/2⌋ (avg_pool2d kernel and stride [1, 2])."""
-    n = volume.shape[-1] // 2 * 2
-    return (volume[..., 0:n:2] + volume[..., 1:n:2]) * 0.5
+    """Average adjacent pairs along the last axis: …×n → …×⌊n/2⌋ (avg_pool2d kernel and stride [1, 2]).
+
+    Written as a reshape and a mean over the pairs (one ReduceMean in ONNX, not two strided Slices).
+    """
+    n = volume.shape[-1] // 2
+    return volume[..., : 2 * n].reshape(*volume.shape[:-1], n, 2).mean(dim=-1)
 
 
 def _sample(volume: Tensor, positions: Tensor) -> Tensor:

@@ -114,6 +114,7 @@ class SGBMMatcher:
         lr_check / lr_tol: left-right consistency check and its tolerance (px).
         pad_border: extend the images to the left before matching so that the left border (which OpenCV
             leaves unmatched) gets disparities too (see :meth:`_raw`).
+        threads: OpenCV worker threads (``cv2.setNumThreads``, process-wide); None leaves OpenCV's setting.
     """
 
     name = "sgbm"
@@ -135,6 +136,7 @@ class SGBMMatcher:
         lr_check: bool = True,
         lr_tol: float = 1.0,
         pad_border: bool = True,
+        threads: int | None = None,
     ) -> None:
         if num_disp is None:
             span = int(math.ceil(max_disp - min_disp))
@@ -160,6 +162,8 @@ class SGBMMatcher:
         self.lr_tol = float(lr_tol)
         self.pad_border = bool(pad_border)
         self._cv = _cv2()
+        if threads:  # OpenCV's thread pool is process-wide
+            self._cv.setNumThreads(int(threads))
         self._matchers: dict[int, Any] = {}
 
     @classmethod

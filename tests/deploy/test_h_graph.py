@@ -6,10 +6,11 @@ import copy
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 import las2
 from las2.deploy.fuse import fold_batchnorm
-from las2.deploy.h_graph import GraphH, gather_linear, pool_pairs_mean
+from las2.deploy.h_graph import GraphH, gather_linear
 from las2.models.lookup import _sample, pool_pairs
 
 
@@ -29,9 +30,11 @@ def test_gather_linear_matches_grid_sample_lookup_inside_and_outside():
 
 
 @pytest.mark.parametrize("n", [48, 13])
-def test_pool_pairs_mean_matches_pool_pairs(n):
-    volume = torch.randn(7, 2, n)
-    torch.testing.assert_close(pool_pairs_mean(volume), pool_pairs(volume.unsqueeze(2)).squeeze(2))
+def test_pool_pairs_is_avg_pool_over_column_pairs(n):
+    volume = torch.randn(7, 2, 1, n)
+    ref = F.avg_pool2d(volume, kernel_size=(1, 2), stride=(1, 2))
+    torch.testing.assert_close(pool_pairs(volume), ref)
+    torch.testing.assert_close(pool_pairs(volume.squeeze(2)), ref.squeeze(2))  # any leading shape
 
 
 @pytest.fixture(scope="module")
