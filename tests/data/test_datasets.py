@@ -7,6 +7,7 @@ import logging
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from las2.data import formats
 from las2.data.datasets import build_dataset, dataset_layout, list_datasets
@@ -247,12 +248,21 @@ def test_real_sceneflow(shared_dir):
 
 
 def test_real_unlabeled_folder(shared_dir):
-    ds = build_dataset("folder", shared_dir / "data" / "unlabeled")
-    assert len(ds) == 39
+    """Every pair folder under unlabeled/ becomes one record, however many the folder holds."""
+    root = shared_dir / "data" / "unlabeled"
+    pair_dirs = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "im0.png").exists())
+    ds = build_dataset("folder", root)
     names = [r.name for r in ds.records]
-    assert len(set(names)) == 39 and "crestereo_demo" in names
+    assert len(pair_dirs) >= 39  # the shared folder only grows
+    assert sorted(names) == pair_dirs and len(set(names)) == len(names)
+    assert "crestereo_demo" in names
     x = ds[names.index("eth3d_delivery_area_1l")]
     assert x["disparity"] is None and x["valid"] is None and x["left"].shape[2] == 3
+    # single-channel grey pairs are read as three identical channels
+    grey = [n for n in pair_dirs if Image.open(root / n / "im0.png").mode in ("L", "I;16")]
+    if grey:
+        g = ds[names.index(grey[0])]["left"]
+        assert g.shape[2] == 3 and np.array_equal(g[..., 0], g[..., 1]) and np.array_equal(g[..., 1], g[..., 2])
 
 
 def test_real_middlebury_as_folder_pairs(shared_dir):
