@@ -36,6 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<config name>)")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (default: steps)")
+    parser.add_argument(
+        "--max-minutes",
+        type=float,
+        default=None,
+        help="stop after the step that passes this much wall time, saving a resumable last.pt",
+    )
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     parser.add_argument("--resume-from", type=Path, default=None, metavar="CKPT", help="continue from CKPT")
     parser.add_argument("--device", default=None, help="override the config's device (auto, cpu, cuda)")
@@ -59,9 +65,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError("--max-steps must be at least 1")
+    if args.max_minutes is not None and not 0 < args.max_minutes <= 60 * 24 * 365:
+        raise InputError("--max-minutes must be a positive number of minutes")
     out = args.out if args.out is not None else Path("runs") / Path(args.config).stem
     resume = args.resume_from if args.resume_from is not None else ("auto" if args.resume else None)
-    result = Trainer(cfg, out, max_steps=args.max_steps, resume=resume).run()
+    result = Trainer(cfg, out, max_steps=args.max_steps, max_minutes=args.max_minutes, resume=resume).run()
     if result.interrupted:
         return 128 + int(result.signal or signal.SIGINT)
     return 0

@@ -394,12 +394,25 @@ def _build_scene(
     return surfaces
 
 
-def _colour(s: _Surface, tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Colour (n×3, 0..1 nominal) of surface points given by their left-view coordinates."""
-    a11, a12, a21, a22, tu, tv = (np.float32(t) for t in s.tex_affine)
-    u = a11 * x + a12 * y + tu
-    v = a21 * x + a22 * y + tv
-    col = _sample_bilinear(tex, u, v)
+def _colour(s: _Surface, pool: list[np.ndarray], x: np.ndarray, y: np.ndarray, right_view: bool = False) -> np.ndarray:
+    """Colour (n×3, 0..1 nominal) of surface points given by their left-view coordinates.
+
+    A ``flat`` surface has one colour (textureless). A ``mirror`` surface blends in a reflection: a texture
+    whose own disparity ``dv`` differs from the surface's, so the two views see it at different places on the
+    surface (a view-dependent appearance, as on glass, water or polished paint).
+    """
+    flat = s.extra.get("flat")
+    if flat is not None:
+        col = np.broadcast_to(np.asarray(flat, np.float32), (x.shape[0], 3)).copy()
+    else:
+        a11, a12, a21, a22, tu, tv = (np.float32(t) for t in s.tex_affine)
+        col = _sample_bilinear(pool[s.tex], a11 * x + a12 * y + tu, a21 * x + a22 * y + tv)
+    mirror = s.extra.get("mirror")
+    if mirror is not None:
+        alpha, tex_id, dv, zoom, tu, tv = mirror
+        xm = (x - s.disparity(x, y) + dv) if right_view else x  # the reflection's own position in the view
+        ref = _sample_bilinear(pool[tex_id], np.float32(zoom) * xm + tu, np.float32(zoom) * y + tv)
+        col = (1 - alpha) * col + alpha * ref
     if s.gray_tint is not None:
         col = col.mean(axis=1, keepdims=True) * s.gray_tint
     ref_x, ref_y = (s.cx, s.cy) if s.kind != "background" else (0.0, 0.0)
@@ -409,7 +422,12 @@ def _colour(s: _Surface, tex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.nd
 
 
 def _shade_view(
-    surfaces: list[_Surface], pool: list[np.ndarray], ids: np.ndarray, xl: np.ndarray, ys: np.ndarray
+    surfaces: list[_Surface],
+    pool: list[np.ndarray],
+    ids: np.ndarray,
+    xl: np.ndarray,
+    ys: np.ndarray,
+    right_view: bool = False,
 ) -> np.ndarray:
     """Colour every pixel of a view from its surface id and left-view x of the surface point."""
     h, w = ids.shape
@@ -425,7 +443,7 @@ def _shade_view(
             continue
         sel = order[start : start + n]
         start += n
-        out[sel] = _colour(surfaces[k], pool[surfaces[k].tex], xf[sel], yf[sel])
+        out[sel] = _colour(surfaces[k], pool, xf[sel], yf[sel], right_view)
     return out.reshape(h, w, 3)
 
 
@@ -495,6 +513,46 @@ def _nonoccluded(surfaces: list[_Surface], ids: np.ndarray, disp: np.ndarray) ->
     return ~occluded
 
 
+def _hard_cases(
+    rng: np.random.Generator, surfaces: list[_Surface], h: int, w: int, max_disp: float, pool_size: int
+) -> dict[str, list[int]]:
+    """Add wires/poles and make some surfaces textureless or reflective (in place).
+
+    Returns the indices of the surfaces of each case (``thin``, ``textureless``, ``reflective``)."""
+    cases: dict[str, list[int]] = {}
+    if rng.random() < 0.3:  # thin structures in front of the scene: 1.6–5 px wide bars, nearly fronto-parallel
+        for _ in range(int(rng.integers(2, 7))):
+            length = min(h, w) * rng.uniform(0.3, 1.2)
+            half_width = rng.uniform(0.8, 2.5)
+            theta = rng.uniform(0, np.pi)
+            cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+            extent = length
+            bbox = (cx - extent, cx + extent, cy - extent, cy + extent)
+            d0 = rng.uniform(0.3, 1.0) * max_disp
+            a, b, c = _fit_plane(
+                rng, d0, cx, cy, np.array(bbox[:2] * 2), np.repeat(bbox[2:], 2), 0.01 * max_disp, max_disp, 0.05
+            )
+            bar = _Surface("bar", a, b, c, cx, cy, math.cos(theta), math.sin(theta), length, half_width, {}, bbox)
+            bar.tex = int(rng.integers(0, pool_size))
+            bar.gain = rng.uniform(0.3, 1.2, 3).astype(np.float32)
+            cases.setdefault("thin", []).append(len(surfaces))
+            surfaces.append(bar)
+    for k, s in enumerate(surfaces):
+        u = rng.random()
+        if u < (0.15 if s.kind == "background" else 0.12):
+            s.extra["flat"] = rng.uniform(0.05, 0.95, 3).astype(np.float32)
+            cases.setdefault("textureless", []).append(k)
+        elif u < 0.2 and s.kind != "background":
+            zoom = math.exp(rng.uniform(math.log(0.35), math.log(1.0)))
+            dv = float(rng.uniform(0.0, max_disp))  # the reflected scene's disparity, unrelated to the surface
+            s.extra["mirror"] = (
+                np.float32(rng.uniform(0.25, 0.6)), int(rng.integers(0, pool_size)), dv, zoom,
+                np.float32(rng.uniform(0, 4096)), np.float32(rng.uniform(0, 4096)),
+            )  # fmt: skip
+            cases.setdefault("reflective", []).append(k)
+    return cases
+
+
 def _to_uint8(img: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
 
@@ -509,6 +567,7 @@ def render_pair(
     textures: str = "mixed",
     texture_dir: str | os.PathLike | None = None,
     noise_sigma: float = 0.0,
+    hard_cases: bool = False,
     return_right_disparity: bool = False,
 ) -> dict[str, Any]:
     """Render one rectified stereo pair with exact ground truth.
@@ -521,12 +580,16 @@ def render_pair(
         textures: ``"mixed"`` (procedural + photos), ``"procedural"`` or ``"photo"``.
         texture_dir: optional folder of the user's own images to use as photo textures (read recursively).
         noise_sigma: std of independent Gaussian noise added to each view, in grey levels (0 = noise-free).
+        hard_cases: also draw the cases plain scenes rarely show, each at random (see :func:`_hard_cases`):
+            large disparities, thin structures (wires, poles), textureless surfaces, reflective surfaces and
+            low light with sensor noise. The ground truth stays exact (a reflection is not ground truth: the
+            surface is). Off by default, so that existing seeds render as before.
         return_right_disparity: also return the right-view disparity map as ``disparity_right``.
 
     Returns:
         Sample dict: ``left``, ``right`` uint8 H×W×3; ``disparity`` float32 H×W (left view, px, dense);
         ``valid`` bool H×W (all True); ``nonocc`` bool H×W; ``meta`` with ``dataset="synthetic"``, ``name``,
-        ``seed``, ``max_disparity``, ``num_surfaces``.
+        ``seed``, ``max_disparity``, ``num_surfaces`` and ``hard_cases`` (the names of the cases drawn).
     """
     if height < 8 or width < 8:
         raise ValueError(f"render size must be at least 8×8, got {height}×{width}")
@@ -541,16 +604,30 @@ def render_pair(
         lo, hi = num_objects
     n_obj = int(rng.integers(lo, hi + 1))
     pool = _texture_pool(textures, texture_dir, bank_seed=0)
+    hard_rng = np.random.default_rng([int(seed), 2])  # its own stream: plain scenes keep their seeds' renders
+    cases: list[str] = []
+    if hard_cases and max_disparity is None and hard_rng.random() < 0.25:
+        max_disp = min(max_disp * hard_rng.uniform(1.2, 1.6), 0.6 * width, 192.0 * max(1.0, width / 768))
+        cases.append("large_disparity")
     surfaces = _build_scene(rng, height, width, max_disp, n_obj, len(pool))
+    marked = _hard_cases(hard_rng, surfaces, height, width, max_disp, len(pool)) if hard_cases else {}
 
     ids_l, disp_l = _zbuffer_left(surfaces, height, width)
+    for name, indices in marked.items():  # name a case only where the left view shows it (≥ 0.5 % of pixels)
+        if np.isin(ids_l, indices).mean() >= 0.005:
+            cases.append(name)
     ids_r, disp_r = _zbuffer_right(surfaces, height, width)
     nonocc = _nonoccluded(surfaces, ids_l, disp_l)
 
     xg = np.arange(width, dtype=np.float32)[None, :]
     yg = np.broadcast_to(np.arange(height, dtype=np.float32)[:, None], (height, width))
     left = _shade_view(surfaces, pool, ids_l, np.broadcast_to(xg, (height, width)), yg)
-    right = _shade_view(surfaces, pool, ids_r, xg + disp_r, yg)
+    right = _shade_view(surfaces, pool, ids_r, xg + disp_r, yg, right_view=True)
+    if hard_cases and hard_rng.random() < 0.1:  # low light: dark exposure, then sensor noise dominates
+        gain = np.float32(hard_rng.uniform(0.12, 0.35))
+        left, right = left * gain, right * gain
+        noise_sigma = max(noise_sigma, float(hard_rng.uniform(1.5, 5.0)))
+        cases.append("low_light")
     if noise_sigma > 0:
         nrng = np.random.default_rng([int(seed), 1])
         left = left + nrng.normal(0, noise_sigma / 255.0, left.shape).astype(np.float32)
@@ -569,6 +646,7 @@ def render_pair(
             "seed": int(seed),
             "max_disparity": max_disp,
             "num_surfaces": len(surfaces),
+            "hard_cases": cases,
         },
     }
     if return_right_disparity:

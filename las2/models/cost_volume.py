@@ -26,19 +26,81 @@ def _shifted_products(left: Tensor, right: Tensor, num_disp: int, reduce) -> lis
     return slices
 
 
-def correlation_volume(left: Tensor, right: Tensor, num_disp: int = 48) -> Tensor:
+def _correlation(left: Tensor, right: Tensor, num_disp: int) -> Tensor:
+    slices = _shifted_products(left, right, num_disp, lambda t: t.mean(dim=1))
+    return torch.stack(slices, dim=1).contiguous()
+
+
+class _CorrelationFunction(torch.autograd.Function):
+    """:func:`correlation_volume` with a hand-written backward (training only; the forward is the same code).
+
+    Autograd's own backward of the 48 shifted products materialises, per disparity, the expanded mean
+    gradient, both product gradients, a zero-padded slice gradient and an accumulation, about eight passes
+    over a B×C×h×w tensor. Here each disparity costs two fused ``addcmul_`` into fp32 accumulators:
+
+    ∂L/∂left[b, c, y, x] = Σ_d g[b, d, y, x] · right[b, c, y, x − d] / C
+    ∂L/∂right[b, c, y, x − d] += g[b, d, y, x] · left[b, c, y, x] / C      (x ≥ d)
+    """
+
+    @staticmethod
+    def forward(ctx, left: Tensor, right: Tensor, num_disp: int) -> Tensor:  # type: ignore[override]
+        ctx.save_for_backward(left, right)
+        ctx.num_disp = num_disp
+        return _correlation(left, right, num_disp)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
+        left, right = ctx.saved_tensors
+        channels, width = left.shape[1], left.shape[-1]
+        g = grad.float() / channels
+        left32, right32 = left.float(), right.float()
+        grad_left = torch.zeros_like(left32) if ctx.needs_input_grad[0] else None
+        grad_right = torch.zeros_like(right32) if ctx.needs_input_grad[1] else None
+        for d in range(min(ctx.num_disp, width)):
+            g_d = g[:, d : d + 1, :, d:]  # B×1×h×(w−d), broadcast over channels
+            if grad_left is not None:
+                grad_left[..., d:].addcmul_(g_d, right32[..., : width - d])
+            if grad_right is not None:
+                grad_right[..., : width - d].addcmul_(g_d, left32[..., d:])
+        return (
+            None if grad_left is None else grad_left.to(left.dtype),
+            None if grad_right is None else grad_right.to(right.dtype),
+            None,
+        )
+
+
+def _trace_or_compile() -> bool:
+    if torch.jit.is_tracing() or torch.jit.is_scripting():
+        return True
+    compiler = getattr(torch, "compiler", None)
+    if compiler is not None and compiler.is_compiling():
+        return True
+    onnx = getattr(torch, "onnx", None)
+    return bool(onnx is not None and onnx.is_in_onnx_export())
+
+
+def correlation_volume(left: Tensor, right: Tensor, num_disp: int = 48, backward: str = "fused") -> Tensor:
     """Plain correlation volume (mean over channels).
 
     C[b, d, y, x] = mean_c left[b, c, y, x] · right[b, c, y, x − d] for x ≥ d, else 0.
 
+    When a gradient is needed (training) and ``backward="fused"``, the same forward runs inside
+    :class:`_CorrelationFunction`, whose backward is several times cheaper than autograd's; ``"autograd"``
+    differentiates the plain operations. Traced, scripted, compiled and exported graphs see the plain operations.
+
     Args:
         left, right: B×C×h×w features at 1/4 resolution.
         num_disp: number of quarter-resolution disparity hypotheses D (48 for max disparity 192 px).
+        backward: ``"fused"`` or ``"autograd"`` (same values; the gradients agree to float rounding).
     Returns:
         B×D×h×w volume, contiguous, in the features' dtype.
     """
-    slices = _shifted_products(left, right, num_disp, lambda t: t.mean(dim=1))
-    return torch.stack(slices, dim=1).contiguous()
+    if backward not in ("fused", "autograd"):
+        raise ValueError(f"backward must be 'fused' or 'autograd', got {backward!r}")
+    needs_grad = torch.is_grad_enabled() and (left.requires_grad or right.requires_grad)
+    if backward == "fused" and needs_grad and not _trace_or_compile():
+        return _CorrelationFunction.apply(left, right, num_disp)
+    return _correlation(left, right, num_disp)
 
 
 def groupwise_correlation(left: Tensor, right: Tensor, num_disp: int = 48, num_groups: int = 8) -> Tensor:

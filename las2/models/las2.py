@@ -81,13 +81,15 @@ class LAS2(nn.Module):
         self.fnet = FeatureNet()
         self.cost_agg = CostAggregation(config.blocks, config.mlp_ratio, in_channels=self.num_disp)
         self.refine_1, self.stem_2, self.refine_2, self.refine_3 = build_context_head()
+        # how training differentiates the cost volume: "fused" (las2.models.cost_volume) or "autograd"
+        self.correlation_backward = "fused"
 
     def _predict(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor, list[Tensor], list[Tensor]]:
         """(full-res disparity B×1×H×W, 1/4 disparity B×1×h×w, probabilities B×D×h×w, left and right features)."""
         check_input_size(left, right)
         left_n = self.normalize(left)
         feats_l, feats_r = self.fnet(left_n), self.fnet(self.normalize(right))
-        cost = correlation_volume(feats_l[0], feats_r[0], self.num_disp)
+        cost = correlation_volume(feats_l[0], feats_r[0], self.num_disp, self.correlation_backward)
         disp, prob = disparity_regression(self.cost_agg(cost, feats_l))
         weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
         return context_upsample(disp * 4.0, weights), disp, prob, feats_l, feats_r

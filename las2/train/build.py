@@ -42,15 +42,28 @@ def load_state_strict(model: nn.Module, state: dict[str, torch.Tensor], source: 
         raise CheckpointError(f"weights {source} do not fit {type(model).__name__}: {' '.join(first)}") from None
 
 
+def shipped_or_path(weights: str | None, model_name: str) -> str | None:
+    """``weights`` with ``~``/``$VAR`` expanded; ``shipped`` names the weights that ship with las2 for
+    ``model_name`` (``las2/assets/``), so a preset can continue training the released model."""
+    if weights is None or str(weights).lower() != "shipped":
+        return expand_path(weights)
+    from las2.models.pretrained import default_weights
+
+    path = default_weights(model_name)
+    if path is None:
+        raise InputError(f"model.weights=shipped: no weights ship with las2 for {model_name!r}")
+    return str(path)
+
+
 def build_model(section: ModelSection) -> nn.Module:
     """Instantiate the model and load its initial weights.
 
     ``tiny`` → :class:`las2.train.tiny_model.TinyStereoNet`; ``factory`` → any callable; other names →
     :func:`las2.create_model` (which also handles ``init_from`` for LAS2-H and ImageNet ``backbone_weights``).
-    ``weights`` may be a ``las2 train`` checkpoint, ``.safetensors`` or an official ``.pth``.
-    Returns the model on the CPU in train mode.
+    ``weights`` may be a ``las2 train`` checkpoint, ``.safetensors``, an official ``.pth``, or ``shipped``
+    (the weights in ``las2/assets/`` for ``name``). Returns the model on the CPU in train mode.
     """
-    weights = expand_path(section.weights)
+    weights = shipped_or_path(section.weights, section.name)
     init_from = expand_path(section.init_from)
     train_ckpt = weights is not None and _is_train_checkpoint(weights)
     kwargs = dict(section.kwargs)

@@ -37,6 +37,8 @@ class ModelSection:
     or a ``las2 train`` checkpoint). ``init_from``: LAS2-H only, LAS2-M weights for the shared base.
     ``freeze``: module-name prefixes kept frozen (no gradient, BatchNorm statistics fixed) for the first
     ``freeze_steps`` steps. ``sync_bn``: convert BatchNorm to SyncBatchNorm under multi-GPU training.
+    ``channels_last``: keep weights and input images in channels-last memory order (same loss; faster
+    convolutions with oneDNN on CPUs, notably under bf16 autocast).
     """
 
     name: str = "las2-s"
@@ -48,6 +50,7 @@ class ModelSection:
     freeze: list[str] = field(default_factory=list)
     freeze_steps: int = 0
     sync_bn: bool = False
+    channels_last: bool = False
 
 
 @dataclass

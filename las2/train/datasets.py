@@ -5,7 +5,9 @@ A spec is a mapping ``{name, root, repeat, label, protocol, …options}``:
 - ``name: synthetic`` → :class:`las2.data.synthetic.SyntheticStereoDataset` (options ``num_samples``,
   ``height``, ``width``, ``seed`` and :func:`las2.data.synthetic.render_pair` keywords);
 - ``name: pseudo`` → :class:`PseudoLabelDataset`: the pairs of ``root`` (read with the ``folder`` dataset,
-  or ``pairs: <dataset name>``) plus the ``las2 pseudo-label`` output in ``labels``;
+  or ``pairs: <dataset name>``) plus the ``las2 pseudo-label`` output in ``labels``; with ``teacher: sgbm`` (or
+  any ``las2 pseudo-label --teacher`` value) missing labels are written first (:func:`label_if_missing`);
+  ``cache: true`` keeps the decoded pairs in memory;
 - anything else → :func:`las2.data.build_dataset` ``(name, root, **options)``.
 
 ``repeat`` (training only) repeats a dataset in the mixture; ``label`` names a validation set in the logs;
@@ -32,13 +34,16 @@ class PseudoLabelDataset:
 
     ``pairs``: the pair dataset ``las2 pseudo-label`` read; ``labels``: its output folder. The pairs listed in
     ``labels/pseudo_labels.json`` are used (so a partial ``--limit`` run trains on the labelled ones); without
-    that file every pair is used with its ``meta['name']`` as folder name.
+    that file every pair is used with its ``meta['name']`` as folder name. ``cache``: keep every decoded pair
+    and label in memory after its first use (each data-loader worker holds its own copy; for small real sets,
+    where PNG decoding is most of a sample's cost).
     """
 
-    def __init__(self, pairs: Any, labels: str | Path) -> None:
+    def __init__(self, pairs: Any, labels: str | Path, cache: bool = False) -> None:
         from las2.train.pseudo_label import read_label_index, sample_name
 
         self.pairs, self.labels = pairs, Path(labels)
+        self.cache: dict[int, dict[str, Any]] | None = {} if cache else None
         if not self.labels.is_dir():
             raise DatasetError(f"pseudo-label folder not found: {self.labels} (run `las2 pseudo-label` first)")
         index = read_label_index(self.labels)
@@ -53,6 +58,14 @@ class PseudoLabelDataset:
         return len(self.items)
 
     def __getitem__(self, index: int) -> dict[str, Any]:
+        if self.cache is None:
+            return self._load(index)
+        if index not in self.cache:
+            self.cache[index] = self._load(index)
+        sample = self.cache[index]  # fresh arrays: the augmentation may modify what it is given
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sample.items()}
+
+    def _load(self, index: int) -> dict[str, Any]:
         from las2.train.pseudo_label import read_pseudo_label
 
         pair_index, name = self.items[index]
@@ -70,6 +83,39 @@ class PseudoLabelDataset:
             )
         sample.update(disparity=disp, valid=keep, nonocc=None)
         return sample
+
+
+def label_if_missing(pairs: Any, labels: str | Path, teacher: str) -> bool:
+    """Write ``las2 pseudo-label`` output for ``pairs`` into ``labels`` with ``teacher`` (``sgbm``, a model
+    checkpoint, …) unless the folder already holds a label index covering every pair. Returns True if it labelled.
+
+    The labels are written to a temporary sibling folder and renamed into place, so an interrupted run or a
+    second process labelling at the same time never leaves a half-written folder behind.
+    """
+    import os
+    import shutil
+    import tempfile
+
+    from las2.train.pseudo_label import generate_pseudo_labels, make_teacher, read_label_index
+
+    target = Path(labels)
+    if target.is_dir() and len(read_label_index(target)) >= len(pairs):
+        return False
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        generate_pseudo_labels(pairs, make_teacher(teacher), tmp, progress=False)
+        if target.is_dir():
+            shutil.rmtree(target)
+        try:
+            os.replace(tmp, target)
+        except OSError:  # another process finished first: keep its folder
+            if not (target.is_dir() and len(read_label_index(target)) >= len(pairs)):
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return True
 
 
 def build_dataset_from_spec(spec: dict[str, Any]) -> Any:
@@ -95,10 +141,14 @@ def build_dataset_from_spec(spec: dict[str, Any]) -> Any:
 
     if name == "pseudo":
         labels = spec.pop("labels", None)
+        teacher = spec.pop("teacher", None)
+        cache = bool(spec.pop("cache", False))
         if not labels or root is None:
             raise InputError("a 'pseudo' dataset needs 'root' (the image pairs) and 'labels' (pseudo-label folder)")
         pairs = build_dataset(str(spec.pop("pairs", "folder")), root, **spec)
-        return PseudoLabelDataset(pairs, labels)
+        if teacher is not None:
+            label_if_missing(pairs, labels, str(teacher))
+        return PseudoLabelDataset(pairs, labels, cache=cache)
     if root is None:
         raise InputError(f"dataset {name!r} needs a 'root' folder")
     return build_dataset(name, root, **spec)

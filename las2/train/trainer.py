@@ -64,6 +64,9 @@ class TrainResult:
     signal: int | None = None
 
 
+_IMAGE_KEYS = ("left", "right", "left_student", "right_student")
+
+
 def _seed_process(seed: int, rank: int, step: int) -> None:
     """Seed torch, numpy and ``random`` differently per process (and per resume step without saved states)."""
     import random
@@ -81,6 +84,8 @@ class Trainer:
         cfg: the configuration (see ``configs/``).
         out_dir: run folder (checkpoints, ``metrics.jsonl``, ``config.yaml``, TensorBoard events).
         max_steps: stop after this many optimiser steps in total (default: ``cfg.steps``, the schedule length).
+        max_minutes: stop (saving ``last.pt``, resumable) after the first step that ends this many minutes of
+            wall time after the start, so a run fits a fixed time slot; all processes stop at the same step.
         resume: a checkpoint path, or ``"auto"`` for ``out_dir/last.pt``; None starts from scratch.
         model: an already built network following :mod:`las2.train.interface` (default: from ``cfg.model``).
         train_set: an already built dataset of sample dicts (default: from ``cfg.data.train``).
@@ -93,6 +98,7 @@ class Trainer:
         out_dir: str | Path,
         *,
         max_steps: int | None = None,
+        max_minutes: float | None = None,
         resume: str | Path | None = None,
         model: nn.Module | None = None,
         train_set: Any = None,
@@ -101,6 +107,7 @@ class Trainer:
         self.cfg = cfg
         self.out_dir = Path(out_dir)
         self.max_steps = max_steps
+        self.max_minutes = max_minutes
         self.resume = resume
         self._model = model
         self._train_set = train_set
@@ -122,6 +129,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)  # identical initial weights on every process
         model = self._model if self._model is not None else build_model(cfg.model)
         model = model.to(info.device)
+        if cfg.model.channels_last:
+            model = model.to(memory_format=torch.channels_last)
         if cfg.model.sync_bn and info.distributed:
             if info.device.type == "cuda":
                 model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
@@ -275,7 +284,12 @@ class Trainer:
 
     def _to_device(self, batch: dict[str, Any]) -> dict[str, Any]:
         dev = self.info.device
-        return {k: (v.to(dev, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+        out = {k: (v.to(dev, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+        if self.cfg.model.channels_last:
+            for k in _IMAGE_KEYS:
+                if isinstance(out.get(k), torch.Tensor) and out[k].dim() == 4:
+                    out[k] = out[k].contiguous(memory_format=torch.channels_last)
+        return out
 
     def _mask(self, batch: dict[str, Any]) -> torch.Tensor:
         gt = batch.get("disparity")
@@ -484,6 +498,8 @@ class Trainer:
         self._last_batch = None
         step, last_loss, interrupted, path = start, None, False, None
         t_last, steps_since = time.perf_counter(), 0
+        deadline = None if self.max_minutes is None else t_last + 60.0 * self.max_minutes
+        out_of_time = False
         try:
             while step < stop:
                 frozen = self._frozen_now(step)
@@ -498,7 +514,9 @@ class Trainer:
                 last_loss = record["loss"]
                 if not math.isfinite(last_loss):
                     self._note(f"non-finite loss at step {step}")
-                write = step % max(cfg.log.every, 1) == 0 or step == stop
+                if deadline is not None and step < stop:
+                    out_of_time = dist_util.any_flag(time.perf_counter() > deadline, info.device)
+                write = step % max(cfg.log.every, 1) == 0 or step == stop or out_of_time
                 if write:
                     now = time.perf_counter()
                     record["steps_per_s"] = steps_since / max(now - t_last, 1e-9)
@@ -510,8 +528,14 @@ class Trainer:
                     self._validate(step)
                 stop_now = dist_util.any_flag(self._signal is not None, info.device)
                 periodic = cfg.checkpoint.every > 0 and step % cfg.checkpoint.every == 0
-                if periodic or step == stop or stop_now:
+                if periodic or step == stop or stop_now or out_of_time:
                     path = self._save(step, periodic)
+                if out_of_time and not stop_now:
+                    self.monitor.message(
+                        f"las2 train: --max-minutes {self.max_minutes:g} reached; saved {path} at step {step}"
+                        " (continue with --resume)"
+                    )
+                    break
                 if stop_now:
                     interrupted = True
                     name = signal.Signals(self._signal).name if self._signal else "signal"

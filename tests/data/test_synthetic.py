@@ -127,3 +127,60 @@ def test_dataset_wrapper():
         aug.set_epoch(e)
         ys.add(aug[2]["y"])
     assert len(ys) > 1  # the augmentation stream changes with the epoch, the scene does not
+
+
+def _hard_scenes(kind: str, n: int = 2, limit: int = 80):
+    found = []
+    for seed in range(limit):
+        s = render_pair(seed, 96, 192, hard_cases=True, return_right_disparity=True)
+        if kind in s["meta"]["hard_cases"]:
+            found.append(s)
+            if len(found) == n:
+                break
+    assert found, f"no {kind} scene among {limit} seeds"
+    return found
+
+
+def test_hard_cases_are_opt_in():
+    plain = render_pair(5, 64, 128)
+    assert plain["meta"]["hard_cases"] == []
+    hard = render_pair(5, 64, 128, hard_cases=True)
+    kinds = {k for seed in range(40) for k in render_pair(seed, 64, 128, hard_cases=True)["meta"]["hard_cases"]}
+    assert kinds == {"large_disparity", "thin", "textureless", "reflective", "low_light"}
+    assert hard["disparity"].dtype == np.float32 and np.isfinite(hard["disparity"]).all()
+
+
+def test_hard_case_large_disparity_and_thin():
+    s = _hard_scenes("large_disparity", 1)[0]
+    assert default_max_disparity(192) < s["meta"]["max_disparity"] <= 0.6 * 192
+    assert s["disparity"].max() <= s["meta"]["max_disparity"] + 1e-3
+    for s in _hard_scenes("thin"):  # exact ground truth still: the warp proof holds on visible pixels
+        assert _warp_mae(s, s["nonocc"]) < 6.0
+
+
+def test_hard_case_low_light_is_dark_and_noisy():
+    s = _hard_scenes("low_light", 1)[0]
+    assert s["left"].mean() < 0.4 * 255 * 0.75 and s["right"].mean() < 0.4 * 255 * 0.75
+    diff = s["left"].astype(np.float64)[:, 1:] - s["left"].astype(np.float64)[:, :-1]
+    assert np.median(np.abs(diff)) >= 1.0  # noise: neighbouring pixels rarely equal
+
+
+def test_hard_case_textureless_surfaces_are_flat():
+    scenes = [s for s in _hard_scenes("textureless", 8) if s["meta"]["hard_cases"] == ["textureless"]]
+    assert scenes
+    for s in scenes:  # the same seed without hard cases: same geometry and lighting, textured surfaces
+        plain = render_pair(s["meta"]["seed"], 96, 192)
+        grad_hard = np.abs(np.diff(s["left"].astype(np.float64), axis=1)).sum(axis=2)
+        grad_plain = np.abs(np.diff(plain["left"].astype(np.float64), axis=1)).sum(axis=2)
+        changed = (s["left"] != plain["left"]).any(axis=2)[:, 1:]
+        assert changed.mean() > 0.005
+        flat_hard, flat_plain = (grad_hard[changed] <= 1).mean(), (grad_plain[changed] <= 1).mean()
+        assert flat_hard > 0.7 and flat_hard > flat_plain
+
+
+def test_hard_case_reflection_breaks_photo_consistency():
+    scenes = [s for s in _hard_scenes("reflective", 4) if "low_light" not in s["meta"]["hard_cases"]]
+    assert scenes
+    for s in scenes:
+        plain = render_pair(s["meta"]["seed"], 96, 192)
+        assert _warp_mae(s, s["nonocc"]) > _warp_mae(plain, plain["nonocc"]) + 0.5
