@@ -20,7 +20,7 @@ Teachers: a LAS2 model with weights (--teacher las2-m --weights LAS2_M.pth), a `
 program, e.g. FoundationStereo (--teacher DIR with DIR/<name>/disp0.pfm|npy|png, optional disp1.*).
 
   las2 pseudo-label /data/unlabeled --teacher las2-h --weights LAS2_H.pth --out /data/pseudo
-  las2 train configs/stage3-m.yaml data.train.0.root=/data/unlabeled data.train.0.labels=/data/pseudo
+  las2 train las2:stage3-m data.train.0.root=/data/unlabeled data.train.0.labels=/data/pseudo
 """
 
 

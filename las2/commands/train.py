@@ -6,17 +6,18 @@ import argparse
 from pathlib import Path
 
 NAME = "train"
-HELP = "train a model with the LAS2 three-stage recipe (presets in configs/)"
+HELP = "train a model with the LAS2 three-stage recipe (packaged presets: las2:NAME)"
 DESCRIPTION = """\
-Train one stage of the LAS2 recipe from a YAML preset (see configs/: stage1-{s,m,l,h}.yaml, stage2-*,
-stage3-*, and CPU presets such as cpu-smoke.yaml). Settings can be overridden with key=value pairs right
-after CONFIG (or with --set key=value anywhere), e.g.
+Train one stage of the LAS2 recipe from a YAML preset. CONFIG is a preset shipped with las2, named
+las2:NAME (las2:stage1-{s,m,l,h}, las2:stage2-*, las2:stage3-*, CPU presets such as las2:cpu-smoke; an
+unknown name lists them all), or the path of your own YAML file (which may say `base: las2:stage1-m`).
+Settings can be overridden with key=value pairs right after CONFIG (or with --set key=value anywhere), e.g.
 
-  las2 train configs/stage1-m.yaml data.train.0.root=/data/SceneFlow batch.per_device=8 --out runs/s1-m
-  las2 train configs/cpu-smoke.yaml --out runs/smoke --max-steps 10
-  las2 train configs/cpu-smoke.yaml --out runs/smoke --max-steps 20 --resume
+  las2 train las2:stage1-m data.train.0.root=/data/SceneFlow batch.per_device=8 --out runs/s1-m
+  las2 train las2:cpu-smoke --out runs/smoke --max-steps 10
+  las2 train las2:cpu-smoke --out runs/smoke --max-steps 20 --resume
 
-Multi-GPU / multi-node: torchrun --nproc_per_node 8 -m las2.cli train CONFIG.yaml --out DIR
+Multi-GPU / multi-node: torchrun --nproc_per_node 8 -m las2.cli train CONFIG --out DIR
 (batch.total = batch.per_device × processes × gradient accumulation).
 
 The run folder receives last.pt (full training state, resumable), step-NNNNNNNN.pt (periodic),
@@ -26,7 +27,7 @@ events (pip install 'las2[train]'). Ctrl-C or SIGTERM saves last.pt and exits (s
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", help="YAML preset (e.g. configs/stage1-m.yaml)")
+    parser.add_argument("config", help="packaged preset las2:NAME (e.g. las2:stage1-m) or a YAML file")
     parser.add_argument(
         "overrides", nargs="*", metavar="KEY=VALUE", help="config overrides right after CONFIG, e.g. optim.lr=1e-4"
     )
@@ -34,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", dest="set_overrides",
         help="a config override that may appear anywhere (repeatable)",
     )  # fmt: skip
-    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<config name>)")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<preset or file name>)")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (default: steps)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     parser.add_argument("--resume-from", type=Path, default=None, metavar="CKPT", help="continue from CKPT")
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import signal
 
-    from las2.train.config import dump_config, load_config
+    from las2.train.config import config_name, dump_config, load_config
 
     overrides = [*args.overrides, *args.set_overrides]
     if args.device:
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError("--max-steps must be at least 1")
-    out = args.out if args.out is not None else Path("runs") / Path(args.config).stem
+    out = args.out if args.out is not None else Path("runs") / config_name(args.config)
     resume = args.resume_from if args.resume_from is not None else ("auto" if args.resume else None)
     result = Trainer(cfg, out, max_steps=args.max_steps, resume=resume).run()
     if result.interrupted:

@@ -1,6 +1,6 @@
 """Training: the LAS2 three-stage recipe for any stereo network that follows :mod:`las2.train.interface`.
 
-Stages (presets in the repository's ``configs/``; ``las2 train CONFIG.yaml [key=value ...]``):
+Stages (presets shipped in ``las2/configs/``, named ``las2:NAME``; ``las2 train las2:NAME [key=value ...]``):
 
 1. supervised on synthetic data (200K steps; LAS2-H from LAS2-M with the shared base frozen for 100K);
 2. self-distillation from a frozen copy of the stage-1 weights on clean input, the student on perturbed input
@@ -19,7 +19,7 @@ Modules: :mod:`~las2.train.interface` (the model contract), :mod:`~las2.train.lo
 Python use::
 
     from las2.train import Trainer, load_config
-    cfg = load_config("configs/stage1-m.yaml", ["data.train.0.root=/data/SceneFlow"])
+    cfg = load_config("las2:stage1-m", ["data.train.0.root=/data/SceneFlow"])
     Trainer(cfg, "runs/stage1-m").run()
 
 Names below are imported lazily (this package imports torch).

@@ -1,11 +1,15 @@
 """Training configuration: YAML presets with ``base:`` inheritance and ``key=value`` overrides.
 
-A preset is a YAML mapping whose keys mirror :class:`TrainConfig`. ``base: other.yaml`` (or a list of files,
-paths relative to the preset) is loaded first and deep-merged underneath (mappings merge, everything else is
-replaced). Overrides use dotted keys with YAML values, e.g. ``optim.lr=1e-4``, ``batch.per_device=4``,
-``data.train.0.root=/data/sceneflow`` (integers index lists; the index one past the end appends, e.g.
-``data.train.1.name=synthetic``). Unknown keys raise :class:`InputError`, so a typo
-never silently trains with defaults.
+The presets ship inside the package (``las2/configs/``) and are named ``las2:NAME`` (e.g. ``las2:stage1-m``,
+``las2:cpu-smoke``; :func:`list_presets`), so ``las2 train las2:stage1-s`` works from a pip install; any other
+value is a path to your own YAML file.
+
+A preset is a YAML mapping whose keys mirror :class:`TrainConfig`. ``base: other.yaml`` (or a list of files;
+paths relative to the preset, or packaged presets such as ``base: las2:stage1-m``) is loaded first and
+deep-merged underneath (mappings merge, everything else is replaced). Overrides use dotted keys with YAML
+values, e.g. ``optim.lr=1e-4``, ``batch.per_device=4``, ``data.train.0.root=/data/sceneflow`` (integers index
+lists; the index one past the end appends, e.g. ``data.train.1.name=synthetic``). Unknown keys raise
+:class:`InputError`, so a typo never silently trains with defaults.
 
 The total batch is ``batch.total = batch.per_device × world_size × accumulation``; the trainer derives the
 accumulation and refuses a total that does not divide.
@@ -232,11 +236,49 @@ def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+PRESET_PREFIX = "las2:"
+
+
+def preset_dir() -> Path:
+    """The folder of the packaged presets (``las2/configs``)."""
+    from importlib.resources import files
+
+    return Path(str(files("las2") / "configs"))
+
+
+def list_presets() -> list[str]:
+    """Names of the packaged presets (``las2:NAME``); files starting with ``_`` are bases, not listed."""
+    return sorted(p.stem for p in preset_dir().glob("*.yaml") if not p.name.startswith("_"))
+
+
+def resolve_config(spec: str | Path) -> Path:
+    """``las2:NAME`` → the packaged preset file; anything else is a path to a YAML file.
+
+    Raises :class:`InputError` for an unknown preset name (listing the available ones).
+    """
+    text = str(spec)
+    if not text.startswith(PRESET_PREFIX):
+        return Path(spec)
+    name = text[len(PRESET_PREFIX) :].removesuffix(".yaml")
+    path = preset_dir() / f"{name}.yaml"
+    if not name or "/" in name or "\\" in name or not path.is_file():
+        raise InputError(f"unknown preset {text!r}; available: {', '.join(list_presets())}")
+    return path
+
+
+def config_name(spec: str | Path) -> str:
+    """A short name for a config: the preset name of ``las2:NAME``, else the file's stem."""
+    text = str(spec)
+    if text.startswith(PRESET_PREFIX):
+        return text[len(PRESET_PREFIX) :].removesuffix(".yaml")
+    return Path(spec).stem
+
+
 def load_yaml_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """Read a preset and its ``base:`` chain into one merged mapping."""
+    """Read a preset (``las2:NAME`` or a path) and its ``base:`` chain into one merged mapping."""
     import yaml
 
-    path = Path(path).resolve()
+    path = resolve_config(path).resolve()
     if not path.is_file():
         raise InputError(f"config file not found: {path}")
     if path in _seen:
@@ -250,7 +292,8 @@ def load_yaml_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, 
     bases = raw.pop("base", None) or []
     merged: dict[str, Any] = {}
     for base in [bases] if isinstance(bases, str) else bases:
-        merged = _deep_merge(merged, load_yaml_tree(path.parent / base, (*_seen, path)))
+        base_path = base if str(base).startswith(PRESET_PREFIX) else path.parent / base
+        merged = _deep_merge(merged, load_yaml_tree(base_path, (*_seen, path)))
     return _deep_merge(merged, raw)
 
 
@@ -343,7 +386,8 @@ def _coerce(cfg: TrainConfig) -> None:
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
-    """Load a preset (or the defaults when ``path`` is None) and apply ``key=value`` overrides."""
+    """Load a preset (``las2:NAME``, a YAML path, or the defaults when ``path`` is None) and apply ``key=value``
+    overrides."""
     tree = load_yaml_tree(path) if path is not None else {}
     tree = apply_overrides(tree, list(overrides or []))
     return config_from_dict(tree)

@@ -1,7 +1,7 @@
 """Turn a training result into a release file: model weights only, cast to fp16 (or bf16 / fp32), as safetensors.
 
     python -m las2.train.release runs/default-s-stage3/last.safetensors las2/assets/las2_s.safetensors \\
-        --model las2-s --meta stages=1,2,3 --meta source=configs/default-s-stage3.yaml
+        --model las2-s --meta stages=1,2,3 --meta source=las2:default-s-stage3
 
 The input is anything :func:`las2.train.checkpoint.read_model_state` reads (``last.pt``, ``.safetensors``,
 ``.pth``). Floating-point tensors are cast (BatchNorm running statistics included; integer buffers such as

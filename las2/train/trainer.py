@@ -78,7 +78,7 @@ class Trainer:
     """Runs one training stage described by a :class:`TrainConfig`.
 
     Args:
-        cfg: the configuration (see ``configs/``).
+        cfg: the configuration (presets: ``las2:NAME``, see :mod:`las2.train.config`).
         out_dir: run folder (checkpoints, ``metrics.jsonl``, ``config.yaml``, TensorBoard events).
         max_steps: stop after this many optimiser steps in total (default: ``cfg.steps``, the schedule length).
         resume: a checkpoint path, or ``"auto"`` for ``out_dir/last.pt``; None starts from scratch.

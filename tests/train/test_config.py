@@ -10,7 +10,7 @@ from las2.errors import InputError
 from las2.train.config import apply_overrides, load_config
 from las2.train.schedule import OneCycleSchedule
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "las2" / "configs"
 STEPS = {1: 200_000, 2: 50_000, 3: 200_000}
 
 

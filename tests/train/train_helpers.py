@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIGS = REPO / "configs"
+CONFIGS = REPO / "las2" / "configs"
 
 # Runs `las2 train` / `las2 pseudo-label` through the command modules (the same code path as the CLI).
 CLI = (
@@ -44,5 +44,5 @@ def losses(run_dir: Path) -> dict[int, float]:
     return {r["step"]: r["loss"] for r in read_metrics(run_dir) if "loss" in r}
 
 
-# Quiet settings for the short runs (on top of the configs/cpu-tiny-*.yaml presets).
+# Quiet settings for the short runs (on top of the las2:cpu-tiny-* presets).
 TINY = ["log.tensorboard=false", "log.progress=false"]

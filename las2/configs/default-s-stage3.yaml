@@ -1,7 +1,7 @@
 # The shipped default LAS2-S, stage 3: the 39 real pairs of $LAS2_DATA/unlabeled with OpenCV SGBM pseudo-labels
 # (left-right check τ = 1 px, edge mask, sky mask), loss clamped at τ = 10 px. Label them first:
 #   las2 pseudo-label ../shared/data/unlabeled --teacher sgbm --out runs/pseudo/sgbm
-#   LAS2_DATA=../shared/data las2 train configs/default-s-stage3.yaml --out runs/default-s-stage3
+#   LAS2_DATA=../shared/data las2 train las2:default-s-stage3 --out runs/default-s-stage3
 # 192×384 crops, batch 4, peak LR 4e-4: on a CPU the number of steps is what limits, so crops are small.
 # The pairs are rescaled (×0.7–1.4, horizontal stretch ±0.1 octave), flipped upside down with probability 0.1
 # and mildly, sometimes asymmetrically, recoloured. A quarter of the batches are fresh procedural scenes with

@@ -1,7 +1,7 @@
 # The shipped default LAS2-S, stage 2: self-distillation on the stage-1 data. The teacher is the frozen stage-1
 # model fed the clean crop; the student gets a strong photometric perturbation of it (PhotometricConfig
 # defaults); loss = smooth-L1 to the ground truth + (1 − cosine) feature alignment over the four levels.
-#   LAS2_DATA=../shared/data las2 train configs/default-s-stage2.yaml --out runs/default-s-stage2
+#   LAS2_DATA=../shared/data las2 train las2:default-s-stage2 --out runs/default-s-stage2
 base: default-s-stage1.yaml
 stage: 2
 steps: 150

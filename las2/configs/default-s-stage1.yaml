@@ -1,6 +1,6 @@
 # The shipped default LAS2-S (las2/assets/), stage 1 on this 2-core CPU: procedural scenes (las2.data.synthetic)
 # plus the FlyingThings3D frame of $LAS2_DATA/SceneFlow if present (repeat it with data.train.1.repeat).
-#   LAS2_DATA=../shared/data las2 train configs/default-s-stage1.yaml --out runs/default-s-stage1
+#   LAS2_DATA=../shared/data las2 train las2:default-s-stage1 --out runs/default-s-stage1
 # 256×512 crops of 288×576 renders (disparities up to 144 px), batch 4, 1000 steps. bf16 autocast: on a CPU with
 # AMX (Xeon 4th gen+) a step is about 1.7× faster than fp32 (weights and optimiser stay fp32); use amp=none elsewhere.
 base: _cpu.yaml

@@ -1,6 +1,6 @@
 # Smoke test of the whole stage-1 pipeline with the real LAS2-S on procedural scenes (no dataset needed):
-#   las2 train configs/cpu-smoke.yaml --out runs/smoke --max-steps 10            (about a minute on 2 CPU cores)
-#   las2 train configs/cpu-smoke.yaml --out runs/smoke --max-steps 20 --resume   (continues from last.pt)
+#   las2 train las2:cpu-smoke --out runs/smoke --max-steps 10            (about a minute on 2 CPU cores)
+#   las2 train las2:cpu-smoke --out runs/smoke --max-steps 20 --resume   (continues from last.pt)
 # 96×192 crops of 128×256 renders (disparities up to 64 px), batch 2, a 300-step one-cycle schedule.
 base: _cpu.yaml
 stage: 1
