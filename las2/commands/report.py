@@ -10,6 +10,7 @@ HELP = "draw accuracy against latency (like the paper's Fig. 1) from eval and be
 DESCRIPTION = """\
 Reads results.json files written by `las2 eval` and JSON files written by `las2 bench --json`, matches
 them by model name and draws, per benchmark, the headline error (lower is better) against latency.
+Evaluated models that no bench file names (e.g. sgbm) are drawn as dashed lines marked "no latency".
 Also writes the combined markdown table of all eval files in the paper's layout (--table).
 Needs matplotlib for the figure (pip install 'las2[report]').
 """
@@ -30,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     from las2.errors import InputError
     from las2.eval.outputs import markdown_tables
-    from las2.eval.plot import plot_accuracy_latency, split_records
+    from las2.eval.plot import plot_accuracy_latency, points_without_latency, split_records
 
     docs = []
     for path in args.files:
@@ -55,5 +56,8 @@ def run(args: argparse.Namespace) -> int:
     if not evals or not benches:
         raise InputError("the figure needs at least one eval results.json and one bench JSON file")
     out = plot_accuracy_latency(evals, benches, args.out, latency_key=args.latency, log_x=not args.linear)
+    untimed = sorted({p["model"] for pts in points_without_latency(evals, benches).values() for p in pts})
+    if untimed:
+        print(f"no latency (no bench entry), drawn as dashed lines: {', '.join(untimed)}")
     print(f"wrote {out}")
     return 0

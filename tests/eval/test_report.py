@@ -91,3 +91,54 @@ def test_report_command_bad_files(tmp_path):
         report.run(parser.parse_args([str(bad)]))
     with pytest.raises(InputError, match="no such file"):
         report.run(parser.parse_args([str(tmp_path / "missing.json")]))
+
+
+def test_methods_without_latency_are_marked_not_dropped(tmp_path, capsys):
+    from las2.eval.plot import points_without_latency
+
+    evals, benches = split_records(
+        [_eval_doc("las2-s", 5.0, "real-mix"), _eval_doc("sgbm", 1.0, "real-mix"), _bench_doc(("las2-s", 20.0))]
+    )
+    assert points_without_latency(evals, benches) == {"real-mix": [{"model": "sgbm", "value": 0.0, "metric": "bad2.0"}]}
+    pytest.importorskip("matplotlib", reason="las2 report needs matplotlib (extra las2[report])")
+    from las2.eval.plot import accuracy_latency_figure
+
+    fig = accuracy_latency_figure(evals, benches)
+    texts = [t.get_text() for t in fig.findobj(lambda a: hasattr(a, "get_text"))]
+    assert "sgbm (no latency)" in texts
+    assert any("no latency" in t and "sgbm" in t for t in texts if t != "sgbm (no latency)")  # the footnote
+    (ax,) = fig.axes
+    assert any(line.get_linestyle() == "--" and list(line.get_ydata()) == [0.0, 0.0] for line in ax.get_lines())
+
+    files = []
+    for i, doc in enumerate([_eval_doc("las2-s", 5.0, "real-mix"), _eval_doc("sgbm", 1.0, "real-mix")]):
+        files.append(tmp_path / f"{i}.json")
+        files[-1].write_text(json.dumps(doc))
+    files.append(tmp_path / "bench.json")
+    files[-1].write_text(json.dumps(_bench_doc(("las2-s", 20.0))))
+    parser = argparse.ArgumentParser()
+    report.add_arguments(parser)
+    assert report.run(parser.parse_args([*map(str, files), "--out", str(tmp_path / "f.png")])) == 0
+    assert "no latency (no bench entry), drawn as dashed lines: sgbm" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("datasets", [["real-mix"], ["kitti2015", "eth3d", "real-mix"]])
+def test_titles_fit_inside_the_figure(datasets):
+    """The real-mix title (about 70 characters) was cut off on both sides of its panel."""
+    pytest.importorskip("matplotlib", reason="las2 report needs matplotlib (extra las2[report])")
+    from las2.eval.plot import accuracy_latency_figure
+
+    docs = [_eval_doc("las2-s", 1.0, d) for d in datasets] + [_bench_doc(("las2-s", 20.0))]
+    fig = accuracy_latency_figure(*split_records(docs))
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    width, height = fig.bbox.width, fig.bbox.height
+    titles = [ax.title for ax in fig.axes] + [fig._suptitle]
+    assert any("Real pairs" in t.get_text() for t in titles)
+    for title in titles:
+        box = title.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.x1 <= width and box.y1 <= height, (title.get_text(), box, width)
+    for ax in fig.axes:  # and titles of neighbouring panels do not overlap
+        for other in fig.axes:
+            if ax is not other:
+                assert not ax.title.get_window_extent(renderer).overlaps(other.title.get_window_extent(renderer))
