@@ -207,6 +207,9 @@ class InferenceModel(nn.Module):
         """B×1×H×W disparity (px) of the wrapped model's test mode; ``iters`` is for LAS2-H only."""
         if not test_mode:
             raise ValueError("an inference model only has the test-mode output (use the original model to train)")
+        from las2.models.las2 import check_input_size
+
+        check_input_size(left, right)
         with torch.no_grad():
             if self.feed_forward:
                 if iters is not None or kwargs:
@@ -230,6 +233,9 @@ class InferenceModel(nn.Module):
     @torch.no_grad()
     def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
         """(disparity B×1×H×W px, confidence B×1×H×W in [0, 1]) as the wrapped model's ``infer``."""
+        from las2.models.las2 import check_input_size
+
+        check_input_size(left, right)
         if not self.feed_forward:
             if self._use_fast_h(left):
                 from las2.models.upsampling import softmax_confidence

@@ -51,7 +51,17 @@ class ImageNormalizer(nn.Module):
 
 
 def check_input_size(left: Tensor, right: Tensor) -> None:
-    """Raise ValueError unless both views are B×3×H×W of equal size with H and W multiples of 32."""
+    """Raise ValueError unless both views are B×3×H×W of equal size with H and W multiples of 32.
+
+    Raises TypeError for inputs that are not tensors (e.g. numpy arrays), saying how to convert them.
+    """
+    for view in (left, right):
+        if not isinstance(view, Tensor):
+            raise TypeError(
+                f"expected torch.Tensor images (B×3×H×W float, 0..255), got {type(view).__module__}."
+                f"{type(view).__name__}: convert with torch.from_numpy(array), or use las2.StereoMatcher.predict, "
+                "which takes numpy images, paths and PIL images of any size"
+            )
     if left.shape != right.shape:
         raise ValueError(f"left and right must have the same shape, got {tuple(left.shape)} and {tuple(right.shape)}")
     if left.dim() != 4 or left.shape[1] != 3:

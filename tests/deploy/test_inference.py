@@ -87,3 +87,21 @@ def test_optimized_h_reproduces_reference(reference_h):
         d, c = fast.infer(crop_l, crop_r, iters=2)
     assert (d - ref_d).abs().max().item() <= 1e-3
     assert (c - ref_c).abs().max().item() <= 1e-4
+
+
+@pytest.mark.parametrize("variant", ["s", "h"])
+def test_numpy_inputs_are_a_clear_type_error(model_s, variant):
+    """docs/deployment.md passed sample_pair's numpy arrays to the model: "'numpy.ndarray' has no attribute 'dim'"."""
+    import las2
+    from las2.deploy.sample import sample_pair
+
+    left, right = sample_pair(64, 128)
+    model = model_s if variant == "s" else las2.create_model("las2-h", weights=None).eval()
+    fast = optimize_for_inference(model)
+    for module in (model, fast):
+        with pytest.raises(TypeError, match=r"got numpy.ndarray: convert with torch.from_numpy"):
+            module(left, right)
+    with pytest.raises(TypeError, match="torch.from_numpy"):
+        fast.infer(left, torch.from_numpy(right))
+    disp, conf = fast.infer(torch.from_numpy(left), torch.from_numpy(right))  # the documented conversion
+    assert disp.shape == conf.shape == (1, 1, 64, 128)
