@@ -95,6 +95,7 @@ def test_wheel_contains_the_presets(tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         names = set(zf.namelist())
         zf.extractall(tmp_path / "site")
+    assert any(n.startswith("las2-0") and n.endswith("/LICENSE") for n in names)  # the licence ships too
     for preset in ("stage1-s.yaml", "_stage1.yaml", "_recipe.yaml", "cpu-smoke.yaml", "default-s-stage3.yaml"):
         assert f"las2/configs/{preset}" in names
     code = (
