@@ -9,7 +9,7 @@ Usage::
     python benchmarks/train_step.py                                 # S, batch 4, 192x384, bf16 vs fp32
     python benchmarks/train_step.py --variants bf16 bf16_cl --crop 256 512
     python benchmarks/train_step.py --profile bf16 --rows 25        # torch.profiler table by module/op
-    LAS2_DATA=../shared/data python benchmarks/train_step.py --data configs/default-s-continue.yaml  # data time
+    LAS2_DATA=../shared/data python benchmarks/train_step.py --data las2:default-s-continue  # data time
 
 Variants: ``fp32``; ``bf16`` (CPU autocast); ``bf16_cl`` (bf16 + channels-last inputs and weights, what
 ``model.channels_last: true`` trains with); ``bf16_cl_compile`` (also ``torch.compile`` of the model); a ``before_``

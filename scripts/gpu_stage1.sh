@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Stage 1 of LAS2-S on a GPU machine in one call of at most 9 minutes (configs/gpu-stage1-s.yaml).
+# Stage 1 of LAS2-S on a GPU machine in one call of at most 9 minutes (preset las2:gpu-stage1-s).
 #
 #   bash scripts/gpu_stage1.sh OUT_DIR [MINUTES]        # MINUTES of training (default 7), then OUT_DIR holds
 #                                                       # run/last.pt, run/last.safetensors, run/metrics.jsonl,
@@ -32,7 +32,7 @@ else
 print("torch", torch.__version__, "on", torch.cuda.get_device_name(0), flush=True)'
 fi
 start=$(date +%s)
-"$PY" -m las2.cli train configs/gpu-stage1-s.yaml "${overrides[@]}" --out "$OUT_DIR/run" --max-minutes "$MINUTES" \
+"$PY" -m las2.cli train las2:gpu-stage1-s "${overrides[@]}" --out "$OUT_DIR/run" --max-minutes "$MINUTES" \
   2>&1 | tee "$OUT_DIR/train.log"
 "$PY" -m las2.train.release "$OUT_DIR/run/last.safetensors" "$OUT_DIR/las2_s_stage1.safetensors" --model las2-s
 "$PY" - "$OUT_DIR" "$start" <<'PY'

@@ -1,7 +1,7 @@
 # Stage 1 of LAS2-S on one GPU machine (one GPU, 16 CPU cores) in a fixed time slot: procedural scenes rendered on
 # the machine's cores while the GPU trains in bf16 at a large batch. Run it through scripts/gpu_stage1.sh, which
 # caps the wall time (--max-minutes) and leaves a resumable last.pt; stage 2/3 then continue on any machine, e.g.
-#   las2 train configs/default-s-continue.yaml model.weights=OUT/run/last.safetensors
+#   las2 train las2:default-s-continue model.weights=OUT/run/last.safetensors
 # 192×384 crops of 256×512 renders (disparities up to 171 px): on a CPU smaller crops and more steps learned
 # matching far better than larger crops in the same time; on the GPU the batch is what grows.
 base: _recipe.yaml
