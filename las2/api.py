@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,14 +56,27 @@ class InputPadder:
 
 
 def resolve_device(device: str | None) -> str:
-    """``None``/``"auto"`` → ``"cuda"`` when available, else ``"cpu"``; other values are passed through."""
+    """``None``/``"auto"`` → ``"cuda"`` when available, else ``"cpu"``; ``"cpu"``, ``"cuda"``, ``"cuda:N"`` and
+    ``"mps"`` are checked to exist. Anything else is an :class:`InputError`."""
+    import re
+
     import torch
 
     if device in (None, "auto"):
         return "cuda" if torch.cuda.is_available() else "cpu"
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise InputError(f"device {device!r} requested but CUDA is not available")
-    return str(device)
+    text = str(device).strip().lower()
+    match = re.fullmatch(r"(cpu|cuda|mps)(?::(\d+))?", text)
+    if match is None or (match.group(2) is not None and match.group(1) != "cuda"):
+        raise InputError(f"unknown device {device!r}; use cpu, cuda, cuda:N, mps or auto")
+    kind, index = match.group(1), match.group(2)
+    if kind == "cuda":
+        if not torch.cuda.is_available():
+            raise InputError(f"device {device!r} requested but CUDA is not available")
+        if index is not None and int(index) >= torch.cuda.device_count():
+            raise InputError(f"device {device!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist")
+    if kind == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise InputError(f"device {device!r} requested but Apple MPS is not available")
+    return text
 
 
 class StereoMatcher:
@@ -72,34 +84,38 @@ class StereoMatcher:
 
     Args:
         model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``),
-            or an already built ``torch.nn.Module`` following the LAS2 interface.
+            an already built ``torch.nn.Module`` following the LAS2 interface, or None (default): the variant of
+            the ``weights`` checkpoint, or without a checkpoint the model whose trained weights ship with las2.
+            A name that contradicts the checkpoint is a :class:`~las2.errors.CheckpointError`.
         weights: ``"default"`` (the weights shipped with las2 for this model, or random initialisation with a
             warning when none ship), ``None`` (random initialisation, no warning), a checkpoint path
-            (``.safetensors``/``.pth``) or ``"hf:<owner>/<repo>/<file>"``.
-        device: ``"cpu"``, ``"cuda"``, ``"cuda:1"``, or ``"auto"``.
+            (``.safetensors``/``.pth``) or ``"hf:<owner>/<repo>/<file>"`` / ``"hf:official/<variant>"``.
+        device: ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"`` or ``"auto"``.
         iters: refinement iterations for LAS2-H (default 4); must be ≥ 1. Ignored by feed-forward models.
         amp: ``None`` (fp32), ``"bf16"`` or ``"fp16"`` autocast.
-        threads: CPU threads for torch (``torch.set_num_threads``), or None to leave as is.
+        threads: CPU threads for torch (``torch.set_num_threads``, at least 1), or None to leave as is.
         optimize: run an inference-only copy of the model (BatchNorm folded, channels-last, GEMM blocks; see
-            :func:`las2.deploy.inference.optimize_for_inference`): 1.5–2.5× faster on the CPU, outputs within
-            1e-4 px of the reference model.
+            :func:`las2.deploy.inference.optimize_for_inference`): 1.3–2.5× faster on the CPU, outputs within
+            1e-4 px of the reference model. None (default): on for a model built from a name, off for a module
+            you pass (it is used as given; ``optimize=True`` transforms it in place). ``False`` runs the plain
+            model, e.g. for bit-exact comparisons with :func:`las2.create_model`.
     """
 
     def __init__(
         self,
-        model: Any = "las2-m",
+        model: Any = None,
         weights: str | Path | None = "default",
         device: str | None = "cpu",
         iters: int | None = None,
         amp: str | None = None,
         threads: int | None = None,
-        optimize: bool = False,
+        optimize: bool | None = None,
     ) -> None:
         import torch
 
         from las2.deploy.runtime import set_threads
 
-        if threads:
+        if threads is not None:
             set_threads(threads)
         if iters is not None and int(iters) < 1:
             raise InputError(f"iters must be at least 1, got {iters}")
@@ -117,42 +133,72 @@ class StereoMatcher:
         elif str(model).lower() == "sgbm":
             from las2.models.sgbm import SGBMMatcher
 
+            if weights is not None and str(weights) != "default":
+                raise InputError(f"sgbm is a classical matcher without weights; drop the weights ({weights})")
             self.model_name = "sgbm"
-            self.backend = SGBMMatcher()
+            self.backend = SGBMMatcher(threads=threads)
             self.weights_description = "none (classical OpenCV StereoSGBM)"
         else:
-            from las2.models.registry import canonical_name, create_model
+            from las2.models.registry import create_model
+            from las2.models.select import choose_model
 
-            self.model_name = canonical_name(str(model))
-            weights, self.weights_description = _resolve_default_weights(self.model_name, weights)
-            self.model = create_model(self.model_name, weights=weights)
+            choice = choose_model(None if model is None else str(model), weights)
+            self.model_name, self.weights_description = choice.name, choice.description
+            self.model = create_model(choice.name, weights=choice.weights)
+            optimize = True if optimize is None else optimize
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
             if optimize:
                 from las2.deploy.inference import optimize_for_inference
 
                 self.model = optimize_for_inference(self.model, inplace=True)
+        self.optimized = bool(optimize) and self.model is not None
         self._model_takes_iters = self.iters is not None and self.model is not None and _accepts_iters(self.model)
+
+    @property
+    def max_disparity(self) -> float:
+        """The largest disparity (px) the matcher searches at its input resolution (192 for LAS2 models)."""
+        if self.backend is not None:
+            return float(getattr(self.backend, "max_disp", 192))
+        config = getattr(self.model, "config", None)
+        return float(getattr(config, "max_disp", 192))
 
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
 
-    def predict(self, left: Any, right: Any) -> StereoPrediction:
+    def predict(
+        self, left: Any, right: Any, scale: float | None = None, max_disp: float | None = None
+    ) -> StereoPrediction:
         """Disparity and confidence for one rectified pair.
 
         Args:
             left, right: image paths, PIL images, numpy arrays (uint8/uint16 RGB, grayscale or RGBA; floats as
                 0..255) or tensors C×H×W in 0..255, of equal size, at least 32×32 px, any size otherwise.
+            scale: run the model on the pair resized by this factor (0 < scale ≤ 1) and return the disparity
+                resized back to the input resolution and multiplied by the inverse factor: for scenes whose
+                disparities exceed the model's range (:attr:`max_disparity`, 192 px for LAS2).
+            max_disp: the largest disparity (px, at input resolution) expected in the scene; picks
+                ``scale = min(1, max_disparity / max_disp)``. Give ``scale`` or ``max_disp``, not both.
         Returns:
-            :class:`StereoPrediction` with ``disparity`` (float32 H×W, px) and ``confidence`` (float32 H×W in
-            [0, 1]): the probability mass of the 1/4-resolution cost-volume softmax within ±1 hypothesis (±4 px) of
-            the soft-argmax estimate, resized bilinearly to the input size. High where the matching cost has one
-            sharp minimum, low where it is flat (textureless) or ambiguous (repetitive, occluded).
+            :class:`StereoPrediction` with ``disparity`` (float32 H×W, px of the input resolution) and
+            ``confidence`` (float32 H×W in [0, 1]): the probability mass of the 1/4-resolution cost-volume softmax
+            within ±1 hypothesis (±4 px) of the soft-argmax estimate, resized bilinearly to the input size. High
+            where the matching cost has one sharp minimum, low where it is flat (textureless) or ambiguous
+            (repetitive, occluded).
         """
-        return self.predict_batch([left], [right])[0]
+        return self.predict_batch([left], [right], scale=scale, max_disp=max_disp)[0]
 
-    def predict_batch(self, lefts: Sequence[Any], rights: Sequence[Any]) -> list[StereoPrediction]:
+    def predict_batch(
+        self,
+        lefts: Sequence[Any],
+        rights: Sequence[Any],
+        scale: float | None = None,
+        max_disp: float | None = None,
+    ) -> list[StereoPrediction]:
         """Predict several pairs of equal size in one forward pass (see :meth:`predict`)."""
+        from las2.scaling import resolve_scale
+
+        factor = resolve_scale(scale, max_disp, self.max_disparity)
         if len(lefts) != len(rights):
             raise InputError(f"{len(lefts)} left images but {len(rights)} right images")
         if not lefts:
@@ -164,6 +210,13 @@ class StereoMatcher:
             pairs.append((left_rgb, right_rgb))
         if any(p[0].shape != pairs[0][0].shape for p in pairs):
             raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
+        if factor != 1.0:
+            from las2.scaling import run_scaled
+
+            return run_scaled(self._predict_pairs, pairs, factor)
+        return self._predict_pairs(pairs)
+
+    def _predict_pairs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
         if self.backend is not None:
             return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
         return self._predict_tensors(pairs)
@@ -206,22 +259,3 @@ def _autocast(device: str, amp: str | None) -> Any:
     if amp is None:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.split(":")[0], dtype=amp_dtype(amp))
-
-
-def _resolve_default_weights(model_name: str, weights: str | Path | None) -> tuple[Any, str]:
-    """Map the ``"default"`` weights argument to the shipped file (if any) and describe what is used."""
-    if weights is None:
-        return None, "random initialisation (no weights loaded)"
-    if str(weights) != "default":
-        return weights, str(weights)
-    from las2.models.pretrained import default_weights
-
-    shipped = default_weights(model_name)
-    if shipped is None:
-        warnings.warn(
-            f"no trained weights ship with las2 for {model_name}; using random initialisation "
-            "(pass weights=<checkpoint> for meaningful disparities)",
-            stacklevel=3,
-        )
-        return None, "random initialisation (no trained weights ship for this model)"
-    return shipped, f"shipped default weights {shipped.name}"

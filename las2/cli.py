@@ -37,7 +37,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _las2_warnings(default_show):
+    """A ``warnings.showwarning`` that prints warnings raised in las2's own code as one ``las2: warning: …`` line
+    (no file path, no source line) and hands every other warning to ``default_show``."""
+    import os
+
+    package = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if os.path.abspath(filename).startswith(package):
+            print(f"las2: warning: {message}", file=sys.stderr)
+        else:
+            default_show(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
     from las2.errors import Las2Error
 
     parser = build_parser()
@@ -45,14 +63,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not hasattr(args, "_run"):
         parser.print_help()
         return 2
-    try:
-        return int(args._run(args) or 0)
-    except Las2Error as exc:
-        print(f"las2: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("las2: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():  # restores the warning display on exit
+        warnings.showwarning = _las2_warnings(warnings.showwarning)
+        try:
+            return int(args._run(args) or 0)
+        except Las2Error as exc:
+            print(f"las2: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("las2: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -20,6 +20,11 @@ and thread-pool state of one model do not leak into the next one's numbers.
 """
 
 
+MAX_BENCH_SIDE = 8192  # px per side
+MAX_RUNS = 10000
+MAX_BATCH = 64
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", nargs="+", default=["las2-m"], help="one or more of las2-s/m/l/h, sgbm")
     parser.add_argument("--size", default="384x1248", help="HEIGHTxWIDTH, multiples of 32 (e.g. 480x640)")
@@ -62,21 +67,27 @@ def format_table(results: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
+    from las2.api import resolve_device
+    from las2.commands.common import MAX_THREADS, check_number, prepare_output_file
     from las2.errors import InputError
     from las2.eval.latency import SIZE_PRESETS, measure_latency, measure_latency_subprocess, parse_size
 
     height, width = SIZE_PRESETS.get(args.size) or parse_size(args.size)
-    device = args.device
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
+    check_number(height, "--size height", le=MAX_BENCH_SIDE, unit="px")
+    check_number(width, "--size width", le=MAX_BENCH_SIDE, unit="px")
+    check_number(args.threads, "--threads", ge=1, le=MAX_THREADS)
+    check_number(args.warmup, "--warmup", ge=0, le=MAX_RUNS)
+    check_number(args.runs, "--runs", ge=1, le=MAX_RUNS)
+    check_number(args.batch_size, "--batch-size", ge=1, le=MAX_BATCH)
+    if args.json is not None:
+        prepare_output_file(args.json, flag="--json")
+    import torch
+
+    device = resolve_device(args.device)
     from las2.eval.matchers import is_sgbm
 
     if (height % 32 or width % 32) and not all(is_sgbm(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
-    if args.batch_size < 1:
-        raise InputError(f"--batch-size must be at least 1, got {args.batch_size}")
     amp = "fp16" if args.fp16 else args.amp
     options = {
         "height": height,

@@ -11,49 +11,155 @@ from las2.errors import InputError
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
 
 
+# Upper bounds of size-like options: generous for real use, small enough that a typo fails fast instead of
+# exhausting memory or time.
+MAX_THREADS = 1024
+MAX_ITERS = 64
+MAX_DISPARITY = 1024.0  # px: eval's scoring threshold and SGBM search range
+
+
+def check_number(
+    value: float | None,
+    flag: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    le: float | None = None,
+    unit: str = "",
+) -> float | None:
+    """Refuse a numeric option outside its range with one clear :class:`InputError`; None passes through.
+
+    ``gt``/``ge`` are the exclusive/inclusive lower bound, ``le`` the inclusive upper bound; NaN and infinities
+    are always refused. Returns ``value`` unchanged.
+    """
+    import math
+
+    if value is None:
+        return None
+    def show(x: float) -> str:
+        return str(int(x)) if math.isfinite(x) and float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
+
+    suffix = f" {unit}" if unit else ""
+    if ge is not None and le is not None:
+        wanted = f"between {show(ge)} and {show(le)}"
+    else:
+        parts = [f"{op} {show(b)}" for op, b in ((">", gt), (">=", ge), ("<=", le)) if b is not None]
+        wanted = " and ".join(parts) or "finite"
+    ok = math.isfinite(value) and (gt is None or value > gt) and (ge is None or value >= ge)
+    ok = ok and (le is None or value <= le)
+    if not ok:
+        raise InputError(f"{flag} must be {wanted}{suffix}, got {show(value)}")
+    return value
+
+
+def check_model_options(args: argparse.Namespace) -> None:
+    """Bounds of --threads and --iters, and no --weights for SGBM (shared by every command with model options).
+
+    ``--threads``: at least 1 everywhere (0 is refused, as by ``las2 bench``; leave the option out for torch's
+    own choice).
+    """
+    check_number(getattr(args, "threads", None), "--threads", ge=1, le=MAX_THREADS)
+    check_number(getattr(args, "iters", None), "--iters", ge=1, le=MAX_ITERS)
+    model, weights = getattr(args, "model", None), getattr(args, "weights", None)
+    if isinstance(model, str) and model.lower() == "sgbm" and weights not in ("default", None):
+        raise InputError(f"--model sgbm is a classical matcher without weights; drop --weights {weights}")
+
+
+def prepare_output_dir(path: str | Path, flag: str = "-o") -> Path:
+    """Make sure ``path`` is (or can become) a writable directory, before any model is loaded.
+
+    Creates it (with parents), writes and removes a probe file, then removes the folders it created (the
+    writers create them again): nothing is left behind. One :class:`InputError` naming the directory and the
+    reason otherwise (a file of that name exists, permission denied, read-only or pseudo file system).
+    """
+    import tempfile
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{flag} {out} exists and is not a directory; choose another output directory")
+    created = [p for p in (out, *out.parents) if not p.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise InputError(f"cannot write to the output directory {out}: {reason}") from None
+    finally:
+        for folder in created:  # deepest first
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+    return out
+
+
+def prepare_output_file(path: str | Path, flag: str = "-o") -> Path:
+    """Check, before the expensive work, that ``path`` can be written as a file (its folder is created)."""
+    out = Path(path)
+    if out.is_dir():
+        raise InputError(f"{flag} {out} is a directory; give a file name")
+    prepare_output_dir(out.parent if str(out.parent) else Path("."), flag=f"the folder of {flag}")
+    return out
+
+
 def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | None = None) -> None:
-    """--model, --weights, --device, --iters, --threads."""
+    """--model, --weights, --device, --iters, --threads, --optimize / --no-optimize."""
     parser.add_argument(
         "--model",
         default=default_model,
-        help="las2-s, las2-m, las2-l, las2-h or sgbm (default: the model whose trained weights ship with las2, "
-        "else las2-m)",
+        help="las2-s, las2-m, las2-l, las2-h or sgbm (default: the checkpoint's variant with --weights, else "
+        "the model whose trained weights ship with las2)",
     )
     parser.add_argument(
         "--weights",
         default="default",
-        help="checkpoint (.safetensors or .pth, e.g. the official LAS2_M.pth), 'hf:<owner>/<repo>/<file>', "
-        "'default' (shipped weights) or 'random'",
+        help="checkpoint (.safetensors or .pth, e.g. the official LAS2_M.pth; the variant is read from it), "
+        "'hf:<owner>/<repo>/<file>', 'hf:official/las2-m', 'default' (shipped weights) or 'random'",
     )
-    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (default: auto)")
-    parser.add_argument("--iters", type=int, default=None, help="LAS2-H refinement iterations (default 4)")
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch (default: torch's choice)")
+    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N, mps or auto (default: auto)")
+    parser.add_argument(
+        "--iters", type=int, default=None, help=f"LAS2-H refinement iterations, 1..{MAX_ITERS} (default 4)"
+    )
+    parser.add_argument(
+        "--threads", type=int, default=None, help="CPU threads for torch, at least 1 (default: torch's choice)"
+    )
     parser.add_argument(
         "--optimize",
-        action="store_true",
-        help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px; "
+        "default on); --no-optimize runs the plain model",
     )
+
+
+def weights_argument(text: str | None) -> str | None:
+    """The --weights option as the API takes it ('random'/'none' → None)."""
+    return None if text in ("random", "none") else text
 
 
 def build_matcher(args: argparse.Namespace):
-    """A :class:`las2.StereoMatcher` (or ONNX matcher) from the common options."""
-    from las2.api import StereoMatcher
-    from las2.models.pretrained import default_model
+    """A :class:`las2.StereoMatcher` (or ONNX matcher) from the common options.
 
+    Without --model the variant comes from the --weights checkpoint (or is the shipped model).
+    """
+    from las2.api import StereoMatcher
+
+    check_model_options(args)
     onnx_path = getattr(args, "onnx", None)
     if onnx_path:
         from las2.deploy.onnx import OnnxMatcher
 
+        if args.model is not None or args.weights not in ("default", None):
+            raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
         return OnnxMatcher(onnx_path, threads=args.threads)
-    model = args.model or default_model()
-    weights = None if args.weights in ("random", "none") else args.weights
     return StereoMatcher(
-        model,
-        weights=weights,
+        args.model,
+        weights=weights_argument(args.weights),
         device=args.device,
         iters=args.iters,
         threads=args.threads,
-        optimize=getattr(args, "optimize", False),
+        optimize=getattr(args, "optimize", True),
     )
 
 

@@ -17,10 +17,12 @@ confidence images, and prints EPE and bad-2.0 against the ground truth, saying w
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output-dir", default="las2_demo", help="output directory (default: las2_demo)")
-    parser.add_argument("--model", default=None, help="model (default: the one with shipped weights, else las2-m)")
+    parser.add_argument(
+        "--model", default=None, help="model (default: the --weights checkpoint's variant, else the shipped model)"
+    )
     parser.add_argument("--weights", default="default", help="checkpoint to use instead of the shipped weights")
-    parser.add_argument("--device", default="auto", help="cpu, cuda or auto")
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
+    parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N, mps or auto")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch, at least 1")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,18 +30,20 @@ def run(args: argparse.Namespace) -> int:
     import warnings
 
     from las2.api import StereoMatcher
+    from las2.commands.common import check_model_options, prepare_output_dir, weights_argument
     from las2.commands.predict import write_outputs
     from las2.eval.benchmarks import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
-    from las2.models.pretrained import default_model
 
+    check_model_options(args)
+    prepare_output_dir(args.output_dir)
     pair = skimage_motorcycle_sample()
     left, right, gt, valid = pair["left"], pair["right"], pair["disparity"], pair["valid"]
-    model = args.model or default_model()
-    weights = None if args.weights in ("random", "none") else args.weights
-    with warnings.catch_warnings():
+    with warnings.catch_warnings():  # an untrained model is said below, in the weights line
         warnings.simplefilter("ignore")
-        matcher = StereoMatcher(model, weights=weights, device=args.device, threads=args.threads)
+        matcher = StereoMatcher(
+            args.model, weights=weights_argument(args.weights), device=args.device, threads=args.threads
+        )
     random_weights = matcher.weights_description.startswith("random")
     print(f"model:   {matcher.model_name} on {matcher.device}")
     print(f"weights: {matcher.weights_description}")

@@ -47,7 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="fixed",
         help="SGBM search range: 0..max-disp (fixed) or each image's ground-truth range (gt)",
     )
-    parser.add_argument("--max-disp", type=float, default=192.0, help="score only d_gt below this (px)")
+    parser.add_argument(
+        "--max-disp",
+        type=float,
+        default=192.0,
+        help="score only d_gt below this (px, up to 1024); also SGBM's search range",
+    )
     parser.add_argument("--save-dir", type=Path, default=None, help="output folder (default outputs/eval/…)")
     parser.add_argument("--save-images", action="store_true", help="also write disparity / error-map PNGs")
     parser.add_argument("--limit", type=int, default=None, help="evaluate at most N images")
@@ -55,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from las2.commands.common import build_matcher
+    from las2.commands.common import MAX_DISPARITY, build_matcher, check_model_options, check_number, prepare_output_dir
     from las2.errors import InputError
     from las2.eval.benchmarks import load_benchmark
     from las2.eval.matchers import is_sgbm
@@ -65,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.limit is not None and args.limit < 1:
         raise InputError(f"--limit must be at least 1, got {args.limit}")
+    check_model_options(args)
+    check_number(args.max_disp, "--max-disp", gt=0, le=MAX_DISPARITY, unit="px")
+    if args.save_dir is not None:
+        prepare_output_dir(args.save_dir, flag="--save-dir")
     protocol = get_protocol(args.dataset, max_disp=args.max_disp)
     dataset = load_benchmark(args.dataset, args.root)
     if args.sgbm_range == "gt" and not is_sgbm(args.model or ""):
@@ -84,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         matcher = build_matcher(args)
         model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
     save_dir = args.save_dir or Path("outputs") / "eval" / f"{model_name}_{args.dataset}"
+    prepare_output_dir(save_dir, flag="--save-dir")
     result = evaluate(
         matcher,
         dataset,

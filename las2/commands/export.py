@@ -27,7 +27,11 @@ examples:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", required=True, help="las2-s, las2-m, las2-l or las2-h")
+    parser.add_argument(
+        "--model",
+        default=None,
+        help="las2-s, las2-m, las2-l or las2-h (default: the --weights checkpoint's variant, else the shipped model)",
+    )
     parser.add_argument(
         "--weights",
         default="default",
@@ -42,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="symbolic batch/height/width (height 64..4096, width 192..8192, multiples of 32); "
         "--height/--width then give the traced and checked size",
     )
-    parser.add_argument("--opset", type=int, default=18, help="ONNX opset (default 18; 17 for TensorRT 8.x)")
+    parser.add_argument("--opset", type=int, default=18, help="ONNX opset, 16..23 (default 18; 17 for TensorRT 8.x)")
     parser.add_argument("--fp16", action="store_true", help="float16 weights and activations (fp32 inputs/outputs)")
     parser.add_argument("--iters", type=int, default=None, help="LAS2-H GRU iterations baked in (default 4)")
     parser.add_argument(
@@ -64,29 +68,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
     from las2.api import StereoMatcher
-    from las2.deploy.onnx import DYNAMIC_WIDTH, FP16_TOLERANCE, FP32_TOLERANCE, compare_onnx, export_onnx
+    from las2.commands.common import check_model_options, check_number, prepare_output_file, weights_argument
+    from las2.deploy.onnx import (
+        DYNAMIC_WIDTH,
+        FIXED_HEIGHT,
+        FIXED_WIDTH,
+        FP16_TOLERANCE,
+        FP32_TOLERANCE,
+        MAX_OPSET,
+        MIN_OPSET,
+        compare_onnx,
+        export_onnx,
+    )
     from las2.deploy.sample import sample_pair
     from las2.errors import InputError, Las2Error
-    from las2.models.registry import canonical_name
     from las2.outputs import atomic_write
 
-    name = canonical_name(args.model)
-    if name not in ("las2-s", "las2-m", "las2-l", "las2-h"):
-        raise InputError(f"las2 export supports las2-s, las2-m, las2-l and las2-h, not {args.model!r}")
-    if args.iters is not None and args.iters < 1:
-        raise InputError(f"--iters must be at least 1, got {args.iters}")
-    if args.iters is not None and name != "las2-h":
-        raise InputError("--iters applies to las2-h only (S/M/L are feed-forward)")
+    check_model_options(args)
+    check_number(args.tolerance, "--tolerance", ge=0, unit="px")
+    check_number(args.opset, "--opset", ge=MIN_OPSET, le=MAX_OPSET)
+    check_number(args.height, "--height", ge=FIXED_HEIGHT[0], le=FIXED_HEIGHT[1], unit="px")
+    check_number(args.width, "--width", ge=FIXED_WIDTH[0], le=FIXED_WIDTH[1], unit="px")
+    if args.model is not None and args.model.strip().lower() == "sgbm":
+        raise InputError("las2 export supports las2-s, las2-m, las2-l and las2-h, not sgbm")
     if args.output.suffix.lower() != ".onnx":
         raise InputError(f"the output file must end in .onnx, got {args.output}")
+    prepare_output_file(args.output)
+    import torch
+
     if args.threads:
         torch.set_num_threads(args.threads)
-    weights = None if args.weights in ("random", "none") else args.weights
-    matcher = StereoMatcher(name, weights=weights, device="cpu")
-    model = matcher.model
+    # the plain model: export writes its own graph (optimize=False keeps the module the exporters trace)
+    matcher = StereoMatcher(args.model, weights=weights_argument(args.weights), device="cpu", optimize=False)
+    name, model = matcher.model_name, matcher.model
+    if args.iters is not None and name != "las2-h":
+        raise InputError(f"--iters applies to las2-h only ({name} is feed-forward)")
     iters = args.iters
     tolerance = args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
     sizes = [(args.height, args.width)]

@@ -7,7 +7,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from las2.commands.common import add_model_arguments, build_matcher, output_names, resolve_pairs
+from las2.commands.common import add_model_arguments, build_matcher, output_names, prepare_output_dir, resolve_pairs
+from las2.commands.predict_options import add_scale_arguments, check_predict_args
 from las2.errors import InputError
 from las2.outputs import OUTPUT_KINDS
 
@@ -23,6 +24,7 @@ value = disparity x 256), <name>_disp.npy, <name>_color.png (turbo), <name>_conf
 
 examples:
   las2 predict left.png right.png -o out --weights LAS2_M.pth
+  las2 predict left.png right.png -o out --max-disp 400
   las2 predict 'cam0/*.png' 'cam1/*.png' -o out --save pfm,color --vmin 0 --vmax 120
   las2 predict im0.png im1.png --save ply --calib calib.txt --max-depth 20
 """
@@ -33,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("right", help="right image, directory of right images, or glob")
     parser.add_argument("-o", "--output-dir", default="las2_out", help="output directory (default: las2_out)")
     add_model_arguments(parser)
+    add_scale_arguments(parser)
     parser.add_argument("--onnx", default=None, help="run an exported ONNX model through onnxruntime instead")
     parser.add_argument(
         "--save",
@@ -125,19 +128,38 @@ def write_outputs(
     return written
 
 
+def _check_first_image(args: argparse.Namespace, intrinsics, left_path: Path) -> None:
+    """The first image's size (from its header, before any model is loaded) against the calibration and the
+    scale; other pairs are checked as they are read."""
+    from PIL import Image
+
+    from las2.commands.predict_options import MODEL_RANGE
+    from las2.scaling import resolve_scale, scaled_size
+
+    try:
+        with Image.open(left_path) as image:
+            width, height = image.size
+    except Exception:  # not a PIL-readable file (e.g. .npy): the pair loop checks it after reading
+        return
+    if intrinsics is not None:
+        intrinsics.check_image_size(height, width, source=args.calib or "the camera options")
+    if height >= 32 and width >= 32:
+        scaled_size(height, width, resolve_scale(args.scale, args.max_disp, MODEL_RANGE))
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from las2.imageio import check_pair, to_rgb
 
     kinds = parse_save(args.save)
+    check_predict_args(args)
     intrinsics = intrinsics_from_args(args) if "ply" in kinds else None
-    if args.iters is not None and args.iters < 1:
-        raise InputError(f"--iters must be at least 1, got {args.iters}")
     pairs = resolve_pairs(args.left, args.right)
     names = output_names(pairs)
+    _check_first_image(args, intrinsics, pairs[0][0])
+    out_dir = prepare_output_dir(args.output_dir)
     matcher = build_matcher(args)
-    out_dir = Path(args.output_dir)
     print(
         f"las2 predict: {len(pairs)} pair(s), model {getattr(matcher, 'model_name', 'onnx')}, "
         f"weights: {getattr(matcher, 'weights_description', '-')}",
@@ -148,7 +170,9 @@ def run(args: argparse.Namespace) -> int:
     ):
         left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
         check_pair(left_rgb, right_rgb)
-        result = matcher.predict(left_rgb, right_rgb)
+        if intrinsics is not None:
+            intrinsics.check_image_size(*left_rgb.shape[:2], source=args.calib or "the camera options")
+        result = matcher.predict(left_rgb, right_rgb, scale=args.scale, max_disp=args.max_disp)
         written = write_outputs(
             out_dir,
             name,

@@ -33,6 +33,9 @@ DEFAULT_OPSET = 18
 MIN_OPSET = 16  # GridSample (LAS2-H exported with its own operations) needs 16
 DYNAMO_MIN_OPSET = 18  # the torch.export-based exporter's native opset
 TORCHSCRIPT_MAX_OPSET = 20  # the newest opset torch's TorchScript exporter writes
+MAX_OPSET = 23  # the newest opset torch 2.13's dynamo exporter writes (newer ones fail inside onnxscript)
+FIXED_HEIGHT = (32, 4096)  # bounds of a fixed-size export
+FIXED_WIDTH = (32, 8192)
 FP32_TOLERANCE = 1e-3  # px, max abs difference onnxruntime vs PyTorch in fp32
 FP16_TOLERANCE = 1.0  # px, max abs difference of the fp16 graph vs the fp32 PyTorch model (see docs)
 DYNAMIC_HEIGHT = (64, 4096)
@@ -53,6 +56,11 @@ def _require_onnx(exporter: str) -> None:
 def _check_size(height: int, width: int, dynamic: bool) -> None:
     if height <= 0 or width <= 0 or height % 32 or width % 32:
         raise InputError(f"export size must be positive multiples of 32, got {height}×{width}")
+    if not (FIXED_HEIGHT[0] <= height <= FIXED_HEIGHT[1] and FIXED_WIDTH[0] <= width <= FIXED_WIDTH[1]):
+        raise InputError(
+            f"export size must be within height {FIXED_HEIGHT[0]}..{FIXED_HEIGHT[1]} and width "
+            f"{FIXED_WIDTH[0]}..{FIXED_WIDTH[1]} px, got {height}×{width}"
+        )
     if dynamic and not (
         DYNAMIC_HEIGHT[0] <= height <= DYNAMIC_HEIGHT[1] and DYNAMIC_WIDTH[0] <= width <= DYNAMIC_WIDTH[1]
     ):
@@ -162,8 +170,10 @@ def export_onnx(
     Returns:
         The written path. The file's opset is checked to be the requested one.
     """
-    if opset < MIN_OPSET:
-        raise InputError(f"opset must be at least {MIN_OPSET} (GridSample), got {opset}")
+    if not MIN_OPSET <= opset <= MAX_OPSET:
+        raise InputError(
+            f"opset must be between {MIN_OPSET} (GridSample) and {MAX_OPSET} (the newest torch writes), got {opset}"
+        )
     if exporter == "auto":
         needs_dynamo = opset > TORCHSCRIPT_MAX_OPSET or (fp16 and not graph_ops and opset >= DYNAMO_MIN_OPSET)
         exporter = "dynamo" if needs_dynamo else "torchscript"
@@ -333,11 +343,6 @@ def check_onnx(path: str | Path, model: Any, left: Any, right: Any, iters: int |
     return compare_onnx(path, model, left, right, iters=iters).disparity_max_abs
 
 
-def _split(total: int) -> tuple[int, int]:
-    """Split a padding amount as :class:`las2.api.InputPadder` does: the smaller half first."""
-    return total // 2, total - total // 2
-
-
 class OnnxMatcher:
     """Disparity from rectified pairs through onnxruntime: the ONNX twin of :class:`las2.StereoMatcher`.
 
@@ -347,8 +352,9 @@ class OnnxMatcher:
         providers: onnxruntime execution providers (default: CPU; e.g. ``["CUDAExecutionProvider",
             "CPUExecutionProvider"]`` with onnxruntime-gpu).
 
-    :meth:`predict` pads the pair with replicated borders (split as :class:`las2.api.InputPadder` does) to a
-    multiple of 32 (dynamic graphs) or to the graph's fixed size, runs the graph and crops back.
+    :meth:`predict` pads the pair exactly as :class:`las2.api.InputPadder` does (replicated borders, to a multiple
+    of 32), runs the graph and crops back, so that its disparities match PyTorch's; sizes the graph cannot take
+    that way are refused (a fixed graph of H×W serves images of H−31..H × W−31..W px).
     """
 
     def __init__(self, path: str | Path, threads: int | None = None, providers: list[str] | None = None) -> None:
@@ -395,39 +401,55 @@ class OnnxMatcher:
         disparity, confidence = self.session.run(list(OUTPUT_NAMES), feeds)
         return disparity, confidence
 
-    def _pads(self, height: int, width: int) -> tuple[int, int, int, int]:
-        """(top, bottom, left, right) replicate padding for an input of height×width."""
-        if self.fixed_size is None:
-            from las2.api import InputPadder
+    max_disparity = 192.0
+    """The largest disparity (px) LAS2 graphs search at their input resolution."""
 
-            left, right, top, bottom = InputPadder(height, width).pads
-            extra_w = max(0, DYNAMIC_WIDTH[0] - (width + left + right))
-            extra_h = max(0, DYNAMIC_HEIGHT[0] - (height + top + bottom))
-            if extra_w or extra_h:  # small images: pad further to the graph's minimum size
-                top, bottom = _split(height + top + bottom + extra_h - height)
-                left, right = _split(width + left + right + extra_w - width)
+    def _pads(self, height: int, width: int) -> tuple[int, int, int, int]:
+        """(top, bottom, left, right) replicate padding for an input of height×width: exactly
+        :class:`las2.api.InputPadder`'s, so that the graph sees what PyTorch sees. Sizes whose padded size the
+        graph does not take (another fixed size, or under a dynamic graph's minimum) are refused, because any
+        other padding changes the disparities (the aggregation attends along whole rows)."""
+        from las2.api import InputPadder
+
+        left, right, top, bottom = InputPadder(height, width).pads
+        padded = (height + top + bottom, width + left + right)
+        if self.fixed_size is None:
+            if padded[0] < DYNAMIC_HEIGHT[0] or padded[1] < DYNAMIC_WIDTH[0]:
+                raise InputError(
+                    f"the image ({height}×{width}) pads to {padded[0]}×{padded[1]}, under this dynamic graph's "
+                    f"minimum {DYNAMIC_HEIGHT[0]}×{DYNAMIC_WIDTH[0]}; run it with PyTorch (drop --onnx) instead"
+                )
             return top, bottom, left, right
-        target_h, target_w = self.fixed_size
-        if height > target_h or width > target_w:
+        if padded != self.fixed_size:
+            target_h, target_w = self.fixed_size
             raise InputError(
-                f"the image ({height}×{width}) is larger than the graph's fixed input {target_h}×{target_w}; "
-                "export with --dynamic or a larger --height/--width"
+                f"the graph has a fixed input of {target_h}×{target_w} and serves images of "
+                f"{target_h - 31}..{target_h}×{target_w - 31}..{target_w} px exactly; this {height}×{width} pair "
+                f"needs a {padded[0]}×{padded[1]} graph (las2 export --height {padded[0]} --width {padded[1]}) "
+                "or a --dynamic one"
             )
-        top, bottom = _split(target_h - height)
-        left, right = _split(target_w - width)
         return top, bottom, left, right
 
-    def predict(self, left: Any, right: Any) -> Any:
-        """Disparity and confidence for one pair (inputs as for :meth:`las2.StereoMatcher.predict`).
+    def predict(self, left: Any, right: Any, scale: float | None = None, max_disp: float | None = None) -> Any:
+        """Disparity and confidence for one pair (inputs, ``scale`` and ``max_disp`` as for
+        :meth:`las2.StereoMatcher.predict`).
 
         Returns a :class:`las2.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
         [0, 1]).
         """
-        from las2.api import StereoPrediction
         from las2.imageio import check_pair, to_rgb
+        from las2.scaling import resolve_scale, run_scaled
 
+        factor = resolve_scale(scale, max_disp, self.max_disparity)
         left_rgb, right_rgb = to_rgb(left), to_rgb(right)
         check_pair(left_rgb, right_rgb)
+        if factor != 1.0:
+            return run_scaled(lambda pairs: [self._predict_rgb(*pairs[0])], [(left_rgb, right_rgb)], factor)[0]
+        return self._predict_rgb(left_rgb, right_rgb)
+
+    def _predict_rgb(self, left_rgb: np.ndarray, right_rgb: np.ndarray) -> Any:
+        from las2.api import StereoPrediction
+
         height, width = left_rgb.shape[:2]
         top, bottom, pad_l, pad_r = self._pads(height, width)
 

@@ -31,6 +31,15 @@ def resolve_weights(spec: str | Path) -> Path:
     return path
 
 
+def official_variant(spec: str | Path) -> str | None:
+    """The model an ``hf:official/<variant>`` spec names (known without downloading), else None."""
+    text = str(spec)
+    if text.startswith("hf:official/"):
+        variant = text[len("hf:official/") :]
+        return variant if variant in OFFICIAL_FILES else None
+    return None
+
+
 def _download(target: str) -> Path:
     if target.startswith("official/"):
         variant = target.split("/", 1)[1]

@@ -32,20 +32,65 @@ class LoadReport:
 def read_state_dict(path: str | Path) -> dict[str, Tensor]:
     """Read a checkpoint file into a flat ``{key: tensor}`` dict (unwrapped, ``module.`` stripped)."""
     path = Path(path)
+    return normalize_state_dict(load_checkpoint_file(path), source=str(path))
+
+
+def load_checkpoint_file(path: str | Path, what: str = "checkpoint") -> object:
+    """The object stored in a ``.safetensors`` file or a ``torch.save`` file, read without running pickled code.
+
+    safetensors files are recognised by their content (also when named ``.bin``/``.pth``); other files go through
+    ``torch.load(weights_only=True)``. Anything unreadable raises :class:`CheckpointError` with one sentence saying
+    what the file is (empty, truncated, an ONNX graph, pickled objects, ...); torch's loader text is not passed on.
+    """
+    path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
+        raise CheckpointError(f"{what} not found: {path}")
+    kind = _sniff(path)
     try:
-        if path.suffix == ".safetensors":
+        if kind == "safetensors":
             from safetensors.torch import load_file
 
-            raw = load_file(str(path))
-        else:
-            raw = torch.load(str(path), map_location="cpu", weights_only=True)
-    except CheckpointError:
-        raise
+            return load_file(str(path))
+        return torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # corrupt file, pickled objects refused by weights_only, ...
-        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
-    return normalize_state_dict(raw, source=str(path))
+        raise CheckpointError(f"cannot read {what} {path}: {_unreadable_reason(path, kind, exc)}") from None
+
+
+def _sniff(path: Path) -> str:
+    """``"safetensors"``, ``"zip"`` (torch.save's format), ``"pickle"`` (torch's legacy format), ``"empty"``,
+    ``"onnx"`` (by suffix) or ``"unknown"``, from the first bytes of the file."""
+    with open(path, "rb") as fh:
+        head = fh.read(9)
+    if not head:
+        return "empty"
+    if len(head) == 9 and head[8:9] == b"{" and 0 < int.from_bytes(head[:8], "little") < 100_000_000:
+        return "safetensors"  # an 8-byte header length, then the JSON header
+    if head.startswith(b"PK\x03\x04"):
+        return "zip"
+    if head.startswith(b"\x80"):
+        return "pickle"
+    if path.suffix.lower() == ".onnx":
+        return "onnx"
+    return "unknown"
+
+
+def _unreadable_reason(path: Path, kind: str, exc: Exception) -> str:
+    """One clause saying why a checkpoint could not be read (never torch's advice to disable safe loading)."""
+    text = str(exc)
+    if kind == "empty":
+        return "the file is empty"
+    if kind == "onnx":
+        return "it is an ONNX graph, not a checkpoint (run ONNX graphs with --onnx)"
+    if kind == "safetensors" or path.suffix.lower() == ".safetensors":
+        return "it is not a complete safetensors file (truncated or corrupt)"
+    if kind in ("zip", "pickle") and ("Unsupported global" in text or "Unsupported operand" in text):
+        return (
+            "it holds pickled Python objects besides tensors, which las2 never loads (unpickling can run code); "
+            "re-save it as a plain state dict (torch.save(model.state_dict(), path)) or as .safetensors"
+        )
+    if kind in ("zip", "pickle"):
+        return "the file is truncated or corrupt (re-download or re-save it)"
+    return "it is neither a PyTorch checkpoint (torch.save) nor a safetensors file"
 
 
 def normalize_state_dict(raw: object, source: str = "checkpoint") -> dict[str, Tensor]:
@@ -76,6 +121,19 @@ def describe_state_dict(state: dict[str, Tensor]) -> tuple[str, int]:
         return "not a LAS2 checkpoint (no aggregation blocks)", 0
     name = _KNOWN_BLOCK_COUNTS.get(blocks, "an unknown LAS2 variant")
     return f"{name} ({blocks} aggregation blocks)", blocks
+
+
+def variant_of(state: dict[str, Tensor]) -> str | None:
+    """Registry name (``las2-s``, ``las2-m``, ``las2-l`` or ``las2-h``) of the variant a state dict belongs to,
+    or None when it is not a known LAS2 variant (see :func:`describe_state_dict`)."""
+    from las2.models.registry import canonical_name
+
+    _, blocks = describe_state_dict(state)
+    if blocks not in _KNOWN_BLOCK_COUNTS:
+        return None
+    if any(k.startswith("update_block.") for k in state):
+        return "las2-h" if _KNOWN_BLOCK_COUNTS[blocks] == "LAS2-M" else None
+    return canonical_name(_KNOWN_BLOCK_COUNTS[blocks])
 
 
 def _variant_mismatch(model: nn.Module, model_name: str, state: dict[str, Tensor]) -> str | None:

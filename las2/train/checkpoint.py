@@ -63,13 +63,10 @@ def link_or_copy(src: str | Path, dst: str | Path) -> None:
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Load a training checkpoint with ``weights_only=True``; raises :class:`CheckpointError` when unusable."""
+    from las2.models.weights import load_checkpoint_file
+
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # corrupt or not a torch file
-        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from None
+    ckpt = load_checkpoint_file(path)
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a las2 training checkpoint")
     if int(ckpt.get("version", 0)) > VERSION:
@@ -125,14 +122,9 @@ def read_model_state(path: str | Path) -> dict[str, torch.Tensor]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"weights file not found: {path}")
-    if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
+    from las2.models.weights import load_checkpoint_file
 
-        return load_file(str(path))
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"cannot read weights {path}: {exc}") from None
+    obj = load_checkpoint_file(path, what="weights")
     if isinstance(obj, dict) and obj.get("format") == FORMAT:
         return obj["model"]
     for key in ("model", "state_dict"):

@@ -127,11 +127,10 @@ def make_teacher(
     from las2.api import StereoMatcher
 
     if path.suffix in (".pt", ".pth") and path.is_file():
-        import torch
-
+        from las2.models.weights import load_checkpoint_file
         from las2.train.checkpoint import FORMAT
 
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        obj = load_checkpoint_file(path)
         if isinstance(obj, dict) and obj.get("format") == FORMAT:
             import yaml
 

@@ -61,11 +61,34 @@ def test_fixed_graph_pads_smaller_inputs_and_rejects_larger(model_s, tmp_path):
     left, right = sample_pair(64, 256)
     check = compare_onnx(path, model_s, left, right)
     assert check.disparity_max_abs <= FP16_TOLERANCE  # fp16 graph vs fp32 PyTorch
-    small = matcher.predict(left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0))
-    assert small.disparity.shape == (50, 200) and np.isfinite(small.disparity).all()
+    small = matcher.predict(left[0, :, :50, :230].transpose(1, 2, 0), right[0, :, :50, :230].transpose(1, 2, 0))
+    assert small.disparity.shape == (50, 230) and np.isfinite(small.disparity).all()
     big = np.zeros((96, 256, 3), dtype=np.uint8)
-    with pytest.raises(InputError, match="larger than the graph"):
+    with pytest.raises(InputError, match="fixed input of 64×256"):
         matcher.predict(big, big)
+
+
+def test_fixed_graph_agrees_with_pytorch_on_smaller_pairs_or_refuses_them(model_s, tmp_path):
+    """A fixed graph serves every size InputPadder pads to its size, exactly as PyTorch; other sizes are refused
+    (padding a 50×200 pair to 64×256 instead of InputPadder's 64×224 changes the disparities)."""
+    import las2
+
+    path = export_onnx(model_s, tmp_path / "s_64x256.onnx", 64, 256)
+    matcher = OnnxMatcher(path, threads=1)
+    reference = las2.StereoMatcher(model_s, optimize=False)
+    left, right = sample_pair(64, 256)
+    for height, width in ((64, 256), (40, 230), (33, 225)):  # all pad to 64×256
+        lv, rv = left[0, :, :height, :width].transpose(1, 2, 0), right[0, :, :height, :width].transpose(1, 2, 0)
+        got, expected = matcher.predict(lv, rv), reference.predict(lv, rv)
+        assert got.disparity.shape == (height, width)
+        assert np.abs(got.disparity - expected.disparity).max() <= 1e-3, (height, width)
+    with pytest.raises(InputError, match="needs a 64×224 graph"):
+        matcher.predict(left[0, :, :50, :200].transpose(1, 2, 0), right[0, :, :50, :200].transpose(1, 2, 0))
+    # --scale works through the graph too when the scaled size is one it serves
+    big_l = left[0].transpose(1, 2, 0).repeat(2, axis=0).repeat(2, axis=1)[:, :460]
+    big_r = right[0].transpose(1, 2, 0).repeat(2, axis=0).repeat(2, axis=1)[:, :460]
+    scaled = matcher.predict(big_l, big_r, scale=0.5)  # 128×460 → 64×230 → InputPadder's 64×256
+    assert scaled.disparity.shape == (128, 460) and np.isfinite(scaled.disparity).all()
 
 
 def test_export_rejects_bad_sizes_and_opsets(model_s, tmp_path):
