@@ -96,9 +96,10 @@ class StereoMatcher:
         threads: CPU threads for torch (``torch.set_num_threads``, at least 1), or None to leave as is.
         optimize: run an inference-only copy of the model (BatchNorm folded, channels-last, GEMM blocks; see
             :func:`las2.deploy.inference.optimize_for_inference`): 1.3–2.5× faster on the CPU, outputs within
-            1e-4 px of the reference model. None (default): on for a model built from a name, off for a module
-            you pass (it is used as given; ``optimize=True`` transforms it in place). ``False`` runs the plain
-            model, e.g. for bit-exact comparisons with :func:`las2.create_model`.
+            1e-4 px of the reference model. None (default): on for a model built from a name on the CPU (where
+            it is measured); off on CUDA/MPS and for a module you pass (it is used as given; ``optimize=True``
+            transforms it in place). ``False`` runs the plain model, e.g. for bit-exact comparisons with
+            :func:`las2.create_model`.
     """
 
     def __init__(
@@ -145,7 +146,7 @@ class StereoMatcher:
             choice = choose_model(None if model is None else str(model), weights)
             self.model_name, self.weights_description = choice.name, choice.description
             self.model = create_model(choice.name, weights=choice.weights)
-            optimize = True if optimize is None else optimize
+            optimize = self.device == "cpu" if optimize is None else optimize
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
             if optimize:

@@ -36,6 +36,7 @@ def check_number(
 
     if value is None:
         return None
+
     def show(x: float) -> str:
         return str(int(x)) if math.isfinite(x) and float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
 
@@ -127,9 +128,9 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
     parser.add_argument(
         "--optimize",
         action=argparse.BooleanOptionalAction,
-        default=True,
+        default=None,
         help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px; "
-        "default on); --no-optimize runs the plain model",
+        "default: on for the CPU); --no-optimize runs the plain model",
     )
 
 
@@ -159,7 +160,7 @@ def build_matcher(args: argparse.Namespace):
         device=args.device,
         iters=args.iters,
         threads=args.threads,
-        optimize=getattr(args, "optimize", True),
+        optimize=getattr(args, "optimize", None),
     )
 
 

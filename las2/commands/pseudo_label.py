@@ -42,10 +42,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from las2.commands.common import check_number
     from las2.data import build_dataset
     from las2.errors import InputError
     from las2.train.pseudo_label import MASK_NAMES, generate_pseudo_labels, make_teacher
 
+    check_number(args.lr_threshold, "--lr-threshold", gt=0, unit="px")
+    check_number(args.percentile, "--percentile", ge=0, le=100)
+    check_number(args.erosion, "--erosion", ge=0, le=31, unit="px")
+    check_number(args.png_scale, "--png-scale", gt=0)
+    check_number(args.limit, "--limit", ge=1)
     if not args.root.is_dir():
         raise InputError(f"folder not found: {args.root}")
     sky = args.sky

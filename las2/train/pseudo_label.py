@@ -142,6 +142,10 @@ def make_teacher(
             model = build_model(section)
             load_state_strict(model, obj["model"], str(path))
             return MatcherTeacher(StereoMatcher(model=model.eval(), device=device))
+    if path.suffix in (".pt", ".pth", ".safetensors", ".bin") and path.is_file():  # e.g. the authors' LAS2_M.pth
+        if weights is not None:
+            raise InputError(f"--teacher {path} is a checkpoint already; drop --weights")
+        return MatcherTeacher(StereoMatcher(weights=path, device=device))  # the variant is read from the file
     if weights is None:
         raise InputError(
             f"teacher {text!r} needs weights (--weights PATH, or --weights default for the weights shipped with las2);"

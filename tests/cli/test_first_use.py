@@ -247,7 +247,7 @@ def test_unreadable_checkpoints_are_one_line_of_our_own(pair_dir: Path, tmp_path
     (tmp_path / "model.bin").write_bytes(bytes(range(256)) * 4)
     (tmp_path / "graph.onnx").write_bytes(b"\x08\x07\x12\x07pytorch")
     (tmp_path / "empty.pth").write_bytes(b"")
-    (tmp_path / "cut.safetensors").write_bytes(b"\x40\x00\x00\x00\x00\x00\x00\x00{\"a\": {")
+    (tmp_path / "cut.safetensors").write_bytes(b'\x40\x00\x00\x00\x00\x00\x00\x00{"a": {')
     cases = {
         "cut.pth": "truncated or corrupt",
         "cut_early.pth": "truncated or corrupt",

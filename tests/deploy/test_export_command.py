@@ -54,7 +54,7 @@ def test_export_command_fails_without_writing_when_check_fails(tmp_path):
         "--opset",
         "17",
         "--tolerance",
-        "-1",
+        "1e-12",  # onnxruntime and PyTorch fp32 differ by more somewhere (a negative tolerance is refused)
     )
     with pytest.raises(Las2Error, match="was not written"):
         export.run(args)

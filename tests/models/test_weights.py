@@ -155,3 +155,12 @@ def test_hub_spec_without_huggingface_hub(monkeypatch) -> None:
     monkeypatch.setattr(builtins, "__import__", fake_import)
     with pytest.raises(CheckpointError, match="huggingface_hub"):
         las2.create_model("las2-s", weights="hf:official/las2-s")
+
+
+def test_variant_of_names_the_registry_model() -> None:
+    from las2.models.weights import variant_of
+
+    assert variant_of(las2.create_model("las2-s").state_dict()) == "las2-s"
+    assert variant_of(las2.create_model("las2-m").state_dict()) == "las2-m"
+    assert variant_of(las2.create_model("las2-h").state_dict()) == "las2-h"
+    assert variant_of({"fnet.x": torch.zeros(1)}) is None
