@@ -99,15 +99,17 @@ def test_batch_equals_single(matcher, pair) -> None:
 
 
 def test_confidence_is_high_for_a_sharp_peak() -> None:
-    from las2.models.upsampling import softmax_confidence
+    from las2.models.confidence import quarter_confidence
 
-    logits = torch.full((1, 48, 1, 2), -30.0)
+    logits = torch.full((1, 48, 1, 3), -30.0)
     logits[0, 10, 0, 0] = 30.0  # one sharp peak
     logits[0, :, 0, 1] = 0.0  # flat
+    logits[0, [5, 30], 0, 2] = 30.0  # two equal peaks 25 hypotheses apart
     prob = torch.softmax(logits, 1)
     disp = (prob * torch.arange(48.0).view(1, -1, 1, 1)).sum(1, keepdim=True)
-    conf = softmax_confidence(prob, disp)[0, 0, 0]
-    assert conf[0] > 0.99 and conf[1] < 0.1
+    for column in range(3):  # one pixel at a time (the map is smoothed over neighbours)
+        conf = quarter_confidence(prob[..., column : column + 1], disp[..., column : column + 1]).item()
+        assert (conf > 0.99) if column == 0 else (conf < 1e-4)
 
 
 @pytest.mark.parametrize(

@@ -143,19 +143,16 @@ def softmax_channels(x: Tensor) -> Tensor:
     return e / e.sum(dim=1, keepdim=True)
 
 
-def regression_and_confidence(logits: Tensor, radius: float = 1.0) -> tuple[Tensor, Tensor]:
-    """Soft-argmax disparity and its confidence from B×D×h×w logits, with an integer ``arange``.
+def graph_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
+    """Soft-argmax disparity and the probabilities from B×D×h×w logits, with an integer ``arange``.
 
-    Same values as ``las2.models.upsampling.disparity_regression`` followed by ``softmax_confidence``; the
-    hypothesis values are an int64 range cast to the logits' dtype, so a float16 graph stays valid ONNX.
-    Returns (disparity B×1×h×w in quarter-resolution pixels, confidence B×1×h×w in [0, 1]).
+    Same values as ``las2.models.upsampling.disparity_regression`` with the softmax of
+    :func:`softmax_channels`; the hypothesis values are an int64 range cast to the logits' dtype, so a float16
+    graph stays valid ONNX. Returns (disparity B×1×h×w in quarter-resolution pixels, probabilities B×D×h×w).
     """
     prob = softmax_channels(logits)
     values = torch.arange(logits.shape[1], device=logits.device).to(prob.dtype).view(1, -1, 1, 1)
-    disparity = torch.sum(prob * values, dim=1, keepdim=True)
-    near = ((values - disparity).abs() <= radius).to(prob.dtype)
-    confidence = (prob * near).sum(dim=1, keepdim=True).clamp(0.0, 1.0)
-    return disparity, confidence
+    return torch.sum(prob * values, dim=1, keepdim=True), prob
 
 
 def graph_context_upsample(disparity: Tensor, logits: Tensor) -> Tensor:

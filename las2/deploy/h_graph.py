@@ -8,7 +8,7 @@ onnxruntime profile of the model's own graph at 384×1248 (``benchmarks/ort_prof
   time); here :func:`gather_linear` reads the two neighbours with GatherElements and interpolates;
 - the final upsampling's 9-way softmax is written as ReduceMax/Exp/ReduceSum/Div (onnxruntime's Softmax on a
   non-last axis transposes twice) and the soft-argmax uses an integer range
-  (:func:`las2.deploy.fast_ops.graph_context_upsample`, :func:`~las2.deploy.fast_ops.regression_and_confidence`);
+  (:func:`las2.deploy.fast_ops.graph_context_upsample`, :func:`~las2.deploy.fast_ops.graph_disparity_regression`);
 - the update step (:class:`GraphUpdateStep`): each ConvGRU's z and r convolutions are one convolution with twice
   the outputs, and the constant context input's share of the first GRU convolution is computed once per pass
   instead of at every iteration (ONNX has no loop-invariant hoisting);
@@ -20,7 +20,6 @@ Outputs equal ``LAS2H.infer``'s to float rounding (the export check bounds the d
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -158,7 +157,8 @@ class GraphH(nn.Module):
 
     @torch.no_grad()
     def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
-        from las2.deploy.fast_ops import graph_context_upsample, regression_and_confidence
+        from las2.deploy.fast_ops import graph_context_upsample, graph_disparity_regression
+        from las2.models.confidence import confidence_map
         from las2.models.cost_volume import groupwise_correlation
         from las2.models.las2 import check_input_size
         from las2.models.las2_h import check_iters
@@ -173,7 +173,9 @@ class GraphH(nn.Module):
         right_p2 = m.fnet(right_n)[0]
         left_p2 = feats_l[0]
         group_volume = groupwise_correlation(left_p2, right_p2, m.num_disp, m.config.groups)  # B×G×D×h×w
-        init_disp, confidence = regression_and_confidence(m.cost_agg(group_volume.mean(dim=1), feats_l))
+        init_disp, prob = graph_disparity_regression(m.cost_agg(group_volume.mean(dim=1), feats_l))
+        confidence = confidence_map(prob, init_disp, left.shape[-2:])
+        del prob
 
         hidden, context = m.cnet(left_p2)
         inp = m.cam(context) * context
@@ -195,5 +197,4 @@ class GraphH(nn.Module):
             disp = disp + delta
         logits = m.spx_gru(m.spx_2_gru(mask, stem))
         disparity = graph_context_upsample(disp * 4.0, logits)
-        confidence = F.interpolate(confidence, size=left.shape[-2:], mode="bilinear", align_corners=False)
-        return disparity, confidence.clamp(0.0, 1.0)
+        return disparity, confidence

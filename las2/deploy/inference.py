@@ -33,7 +33,6 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.deploy.blocks import (
@@ -49,7 +48,7 @@ from las2.deploy.fast_ops import (
     correlation_gather,
     correlation_inplace,
     graph_context_upsample,
-    regression_and_confidence,
+    graph_disparity_regression,
     softmax_context_upsample,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
@@ -159,11 +158,12 @@ class InferenceModel(nn.Module):
             return image.contiguous(memory_format=torch.channels_last)
         return image
 
-    def _feed_forward(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """S/M/L test pass → (full-res disparity B×1×H×W, quarter disparity B×1×h×w, quarter confidence)."""
+    def _feed_forward(self, left: Tensor, right: Tensor, confidence: bool = False) -> tuple[Tensor, Tensor | None]:
+        """S/M/L test pass → (full-res disparity B×1×H×W px, full-res confidence B×1×H×W or None)."""
+        from las2.models.confidence import confidence_map
         from las2.models.cost_volume import correlation_volume
         from las2.models.las2 import check_input_size
-        from las2.models.upsampling import context_upsample, disparity_regression, softmax_confidence
+        from las2.models.upsampling import context_upsample, disparity_regression
 
         m = self.model
         opts = self.options
@@ -186,11 +186,12 @@ class InferenceModel(nn.Module):
         logits = m.cost_agg(cost, feats_l)
         del cost
         if opts.graph_ops:
-            disp, conf = regression_and_confidence(logits)
+            disp, prob = graph_disparity_regression(logits)
         else:
             disp, prob = disparity_regression(logits.contiguous())
-            conf = softmax_confidence(prob, disp)
         del logits
+        conf = confidence_map(prob, disp, left.shape[-2:]) if confidence else None
+        del prob
         weights_logits = m.refine_3(m.refine_2(m.refine_1(feats_l[0]), m.stem_2(left_n)))
         del feats_l, left_n
         if opts.graph_ops:
@@ -199,7 +200,7 @@ class InferenceModel(nn.Module):
             disp_up = softmax_context_upsample(disp * 4.0, weights_logits)
         else:
             disp_up = context_upsample(disp * 4.0, torch.softmax(weights_logits, dim=1).float())
-        return disp_up, disp, conf
+        return disp_up, conf
 
     def forward(
         self, left: Tensor, right: Tensor, test_mode: bool = True, iters: int | None = None, **kwargs: Any
@@ -232,19 +233,15 @@ class InferenceModel(nn.Module):
         """(disparity B×1×H×W px, confidence B×1×H×W in [0, 1]) as the wrapped model's ``infer``."""
         if not self.feed_forward:
             if self._use_fast_h(left):
-                from las2.models.upsampling import softmax_confidence
+                from las2.models.confidence import confidence_map
 
                 disp_up, init_disp, prob = self.fast_h.run(left, right, self._h_iters(iters))
-                conf = softmax_confidence(prob, init_disp)
-                conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
-                return disp_up, conf
+                return disp_up, confidence_map(prob, init_disp, left.shape[-2:])
             kwargs = {} if iters is None else {"iters": iters}
             return self.model.infer(self._prepare(left), self._prepare(right), **kwargs)
         if iters is not None:
             raise ValueError("iters applies to LAS2-H only")
-        disp_up, _, conf = self._feed_forward(left, right)
-        conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
-        return disp_up, conf
+        return self._feed_forward(left, right, confidence=True)
 
 
 EXPORT_OPTIONS = InferenceOptions(

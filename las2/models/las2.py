@@ -13,6 +13,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.models.aggregation import CostAggregation
+from las2.models.confidence import confidence_map
 from las2.models.cost_volume import correlation_volume
 from las2.models.neck import FeatureNet
 from las2.models.upsampling import (
@@ -20,7 +21,6 @@ from las2.models.upsampling import (
     context_upsample,
     context_weights,
     disparity_regression,
-    softmax_confidence,
 )
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -117,13 +117,11 @@ class LAS2(nn.Module):
         """Inference with confidence.
 
         Returns (disparity B×1×H×W in pixels — identical to ``test_mode=True`` —, confidence B×1×H×W in [0, 1]).
-        Confidence is :func:`las2.models.upsampling.softmax_confidence` of the 1/4 cost-volume softmax (mass within
-        ±1 hypothesis = ±4 px of the estimate), resized bilinearly to full resolution.
+        Confidence is :func:`las2.models.confidence.confidence_map` of the 1/4 cost-volume softmax: exp(−σ) of its
+        spread σ (in hypotheses), smoothed and resized bilinearly to full resolution.
         """
         disp_up, disp, prob, _, _ = self._predict(left, right)
-        conf = softmax_confidence(prob, disp)
-        conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
-        return disp_up, conf
+        return disp_up, confidence_map(prob, disp, left.shape[-2:])
 
 
 LAS2_S = LAS2Config("las2-s", (1, 2, 4), 4.0)

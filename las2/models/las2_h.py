@@ -17,13 +17,14 @@ from torch import Tensor, nn
 
 from las2.errors import InputError
 from las2.models.aggregation import CostAggregation
+from las2.models.confidence import confidence_map
 from las2.models.cost_volume import groupwise_correlation
 from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
 from las2.models.layers import ConvNormAct, instance_norm
 from las2.models.lookup import GeometryEncodingVolume, column_index
 from las2.models.neck import FeatureNet
 from las2.models.update import ChannelAttention, ContextNet, SpatialAttention, UpdateBlock
-from las2.models.upsampling import context_upsample, disparity_regression, softmax_confidence
+from las2.models.upsampling import context_upsample, disparity_regression
 
 
 @dataclass(frozen=True)
@@ -207,12 +208,10 @@ class LAS2H(nn.Module):
         """Inference with confidence.
 
         Returns (disparity B×1×H×W in pixels — what ``forward(..., iters=iters, test_mode=True)`` returns —,
-        confidence B×1×H×W in [0, 1]). Confidence is :func:`las2.models.upsampling.softmax_confidence` of the
-        initial 1/4 cost-volume softmax around the initial (pre-GRU) estimate — the probability mass within ±1
-        hypothesis (±4 px) of it — resized bilinearly to full resolution. It rates how peaked the matching cost
-        is; it does not see the GRU's corrections.
+        confidence B×1×H×W in [0, 1]). Confidence is :func:`las2.models.confidence.confidence_map` of the
+        initial 1/4 cost-volume softmax around the initial (pre-GRU) estimate: exp(−σ) of its spread σ, smoothed
+        and resized bilinearly to full resolution. It rates how peaked the matching cost is; it does not see the
+        GRU's corrections.
         """
         result = self._run(left, right, None, iters, every=False)
-        conf = softmax_confidence(result.prob, result.init_disp)
-        conf = F.interpolate(conf, size=left.shape[-2:], mode="bilinear", align_corners=False).clamp(0.0, 1.0)
-        return result.predictions[-1], conf
+        return result.predictions[-1], confidence_map(result.prob, result.init_disp, left.shape[-2:])

@@ -23,24 +23,6 @@ def disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
     return torch.sum(prob * values, dim=1, keepdim=True), prob
 
 
-def softmax_confidence(prob: Tensor, disparity: Tensor, radius: float = 1.0) -> Tensor:
-    """Confidence of a soft-argmax estimate: the probability mass within ±``radius`` hypotheses of it.
-
-    conf[b, y, x] = Σ_d prob[b, d, y, x] · 1(|d − disparity[b, y, x]| ≤ radius), in [0, 1]. With the default
-    radius 1 at quarter resolution this is the mass within ±4 full-resolution pixels of the estimate: near 1 for
-    a single sharp peak, low for flat or multi-modal matching costs.
-
-    Args:
-        prob: B×D×h×w probabilities (softmax over D).
-        disparity: B×1×h×w expected disparity in the same (quarter-resolution) units.
-    Returns:
-        B×1×h×w confidence in [0, 1].
-    """
-    values = torch.arange(prob.shape[1], device=prob.device).to(prob.dtype).view(1, -1, 1, 1)
-    near = (values - disparity).abs() <= radius
-    return (prob * near.to(prob.dtype)).sum(dim=1, keepdim=True).clamp(0.0, 1.0)
-
-
 def context_upsample(disparity: Tensor, weights: Tensor) -> Tensor:
     """Upsample a low-resolution map with per-pixel weights over its 3×3 neighbourhood.
 
