@@ -23,8 +23,11 @@ LAS reference evaluation (max_disp 192 px by default; predictions are not clippe
 
 Writes results.json (every metric under both aggregations, counts, per-image rows), results.md (the
 paper's table layout) and per_image.csv into --save-dir; --save-images adds colour-coded disparity and
-error maps. --model sgbm runs the classical OpenCV baseline (needs las2[sgbm]); --sgbm-range gt gives it
-each image's ground-truth disparity range (an oracle setting in its favour).
+error maps. --confidence also scores the confidence map by sparsification (remove the least confident
+pixels first, EPE of the rest; AUC against the oracle and random removal; per image and mean over images;
+in results.json, results.md, per_image.csv and sparsification.png when matplotlib is installed; SGBM's
+confidence is its left-right check). --model sgbm runs the classical OpenCV baseline (needs las2[sgbm]);
+--sgbm-range gt gives it each image's ground-truth disparity range (an oracle setting in its favour).
 """
 
 
@@ -50,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-disp", type=float, default=192.0, help="score only d_gt below this (px)")
     parser.add_argument("--save-dir", type=Path, default=None, help="output folder (default outputs/eval/…)")
     parser.add_argument("--save-images", action="store_true", help="also write disparity / error-map PNGs")
+    parser.add_argument(
+        "--confidence",
+        action="store_true",
+        help="also evaluate the confidence map (sparsification curve, AUC vs oracle and random removal)",
+    )
     parser.add_argument("--limit", type=int, default=None, help="evaluate at most N images")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -92,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         save_images_to=save_dir / "images" if args.save_images else None,
         limit=args.limit,
+        confidence=args.confidence,
     )
     result.info.update(
         {
@@ -103,11 +112,18 @@ def run(args: argparse.Namespace) -> int:
     doc = result.to_dict()
     paths = write_all(doc, save_dir)
     print(markdown_tables([doc]))
+    if args.confidence:
+        from las2.eval.confidence import confidence_markdown, write_sparsification_plot
+
+        print(confidence_markdown(doc))
+        plot = write_sparsification_plot(doc, save_dir / "sparsification.png")
+        if plot is not None:
+            paths["plot"] = plot
     print(summary_text(doc))
     if result.failures:
         for message in result.failures[:5]:
             print(f"  failed: {message}", file=sys.stderr)
-    print(f"wrote {paths['json']}, {paths['markdown']}, {paths['csv']}")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
     if result.counts["evaluated"] == 0:
         print("las2: warning: no image with ground truth was evaluated", file=sys.stderr)
         return 1

@@ -109,6 +109,10 @@ def summary_text(result: dict[str, Any]) -> str:
     )
     if c.get("incomplete_pairs_skipped"):
         lines.append(f"  note: the dataset left out {c['incomplete_pairs_skipped']} pair(s) with a missing image")
+    from las2.eval.confidence import confidence_summary_line
+
+    if (line := confidence_summary_line(result)) is not None:
+        lines.append(line)
     if c.get("nonocc_mask_missing"):
         lines.append(
             f"  note: {c['nonocc_mask_missing']} image(s) have no non-occlusion mask; "
@@ -142,6 +146,10 @@ def write_all(result: dict[str, Any], save_dir: str | Path) -> dict[str, Path]:
     save_dir = Path(save_dir)
     md = f"# {result['model']} on {result['title']}\n\n" + markdown_tables([result]) + "\n"
     md += "```\n" + summary_text(result) + "\n```\n"
+    if result.get("confidence"):
+        from las2.eval.confidence import confidence_markdown
+
+        md += "\n" + confidence_markdown(result)
     md_path = save_dir / "results.md"
     save_dir.mkdir(parents=True, exist_ok=True)
     md_path.write_text(md)

@@ -92,10 +92,12 @@ class EvalResult:
     image_mean: dict[str, float] = field(default_factory=dict)
     groups: dict[str, dict[str, Any]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    confidence: dict[str, Any] | None = None  # sparsification summary (las2.eval.confidence), if evaluated
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (NaN written as null)."""
         p = self.protocol
+        extra = {} if self.confidence is None else {"confidence": self.confidence}
         return _json_clean(
             {
                 "kind": "eval",
@@ -118,6 +120,7 @@ class EvalResult:
                 "failures": self.failures,
                 "info": self.info,
                 "per_image": self.rows,
+                **extra,
             }
         )
 
@@ -201,6 +204,7 @@ def evaluate(
     save_images_to: str | Path | None = None,
     limit: int | None = None,
     on_image: Callable[[dict[str, Any]], None] | None = None,
+    confidence: bool = False,
 ) -> EvalResult:
     """Evaluate ``matcher`` on ``dataset`` (sized/indexable or any iterable of sample dicts) under ``protocol``.
 
@@ -208,6 +212,8 @@ def evaluate(
     to load (``failed``, with messages in ``failures``) and samples with no scored pixel (``no_scored_pixels``).
     ``save_images_to``: folder for colour-coded disparity and error-map PNGs per image. ``limit``: stop after
     that many evaluated images. ``on_image`` is called with each per-image row (e.g. to log it).
+    ``confidence``: also score the matcher's confidence map by sparsification on the scored pixels
+    (:mod:`las2.eval.confidence`; per-image figures in the rows, the summary in ``result.confidence``).
     """
     from tqdm.auto import tqdm
 
@@ -222,6 +228,11 @@ def evaluate(
     image_dir = Path(save_images_to) if save_images_to is not None else None
     bar = tqdm(total=total, desc=f"{model_name} on {protocol.name}", unit="img", disable=not progress)
     keys = metric_keys(protocol)
+    confidence_eval = None
+    if confidence:
+        from las2.eval.confidence import ConfidenceEvaluation
+
+        confidence_eval = ConfidenceEvaluation()
     try:
         for index, sample in _iter_samples(dataset, result.failures):
             counts["listed"] += 1
@@ -257,6 +268,8 @@ def evaluate(
                 row[protocol.group_by] = group
             row.update({"height": int(gt.shape[0]), "width": int(gt.shape[1]), "scored_pixels": stats.n})
             row.update({k: _metric_value(stats, k) for k in keys})
+            if confidence_eval is not None:
+                row.update(confidence_eval.add(name, output, pred, gt, mask))
             row["predict_ms"] = elapsed_ms
             result.rows.append(row)
             all_stats.append(stats)
@@ -279,6 +292,8 @@ def evaluate(
     if incomplete is not None:
         counts["incomplete_pairs_skipped"] = len(incomplete)
     result.counts = counts
+    if confidence_eval is not None:
+        result.confidence = confidence_eval.summary()
     return result
 
 

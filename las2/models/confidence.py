@@ -12,12 +12,13 @@ bilinearly (``align_corners=False``) to the input resolution.
 
 Why the smoothing. The aggregation decoder's stride-2 transposed convolutions (kernel 3) make the sharpness of
 the softmax alternate between even and odd 1/4-resolution rows and columns; resized, that is an 8-px dot grid.
-The binomial filter has a zero at exactly that frequency (the 1/4 grid's Nyquist frequency) and removes it
-without moving edges.
+The binomial filter has a zero at exactly that frequency (the 1/4 grid's Nyquist frequency) and removes it;
+being symmetric it does not shift edges.
 
-Why σ rather than the mass near the estimate: on real pairs (``las2 eval --confidence``), ranking pixels by σ
-lowers the sparsification AUC more (see ``docs/`` and :mod:`las2.eval.sparsification`), and its values spread over
-[0, 1] instead of crowding near 1.
+Why σ rather than the probability mass near the estimate: on the real-mix pairs (``las2 eval --confidence``,
+:mod:`las2.eval.sparsification`), ranking pixels by σ gives a lower sparsification AUC (0.78 px, against 0.84
+for the mass within ±1 hypothesis smoothed the same way and 0.91 unsmoothed; random removal 1.30, oracle 0.32),
+and its values spread over [0, 1] instead of crowding near 1 (README, "Confidence").
 """
 
 from __future__ import annotations
@@ -38,8 +39,9 @@ def matching_spread(prob: Tensor, disparity: Tensor) -> Tensor:
     """
     prob = prob.float()
     values = torch.arange(prob.shape[1], device=prob.device).to(prob.dtype).view(1, -1, 1, 1)
-    variance = (prob * (values - disparity.float()) ** 2).sum(dim=1, keepdim=True)
-    return variance.clamp_min(0.0).sqrt()
+    deviation = values - disparity.float()  # the only B×D×h×w temporary: squared and weighted in place
+    variance = deviation.square_().mul_(prob).sum(dim=1, keepdim=True)
+    return variance.sqrt()
 
 
 def smooth_binomial(x: Tensor) -> Tensor:
