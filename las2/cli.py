@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 # Module names under las2.commands, in the order `las2 --help` lists them.
-COMMANDS: tuple[str, ...] = ("predict", "demo", "eval", "bench", "report", "train", "pseudo_label", "export")
+COMMANDS: tuple[str, ...] = ("predict", "rectify", "demo", "eval", "bench", "report", "train", "pseudo_label", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from las2.commands import rig as rig_options
 from las2.commands.common import add_model_arguments, build_matcher, output_names, resolve_pairs
 from las2.errors import InputError
 from las2.outputs import OUTPUT_KINDS
@@ -25,12 +26,15 @@ examples:
   las2 predict left.png right.png -o out --weights LAS2_M.pth
   las2 predict 'cam0/*.png' 'cam1/*.png' -o out --save pfm,color --vmin 0 --vmax 120
   las2 predict im0.png im1.png --save ply --calib calib.txt --max-depth 20
+  las2 predict raw_left.png raw_right.png --rectify stereo.yaml --save pfm,color,ply
+  las2 predict --sbs 'zed/*.png' -o out
+  las2 predict --video left.mp4 right.mp4 -o out --rectify stereo.yaml
 """
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("left", help="left image, directory of left images, or glob")
-    parser.add_argument("right", help="right image, directory of right images, or glob")
+    parser.add_argument("right", nargs="?", help="right image, directory of right images, or glob (none with --sbs)")
     parser.add_argument("-o", "--output-dir", default="las2_out", help="output directory (default: las2_out)")
     add_model_arguments(parser)
     parser.add_argument("--onnx", default=None, help="run an exported ONNX model through onnxruntime instead")
@@ -50,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cam.add_argument("--baseline", type=float, default=None, help="baseline (metres)")
     cam.add_argument("--doffs", type=float, default=0.0, help="principal point offset cx_right - cx_left (px)")
     cam.add_argument("--max-depth", type=float, default=None, help="drop points farther than this (metres)")
+    rig_options.add_predict_arguments(parser)
 
 
 def parse_save(text: str) -> list[str]:
@@ -131,10 +136,13 @@ def run(args: argparse.Namespace) -> int:
     from las2.imageio import check_pair, to_rgb
 
     kinds = parse_save(args.save)
-    intrinsics = intrinsics_from_args(args) if "ply" in kinds else None
+    rig = rig_options.from_args(args)  # --rectify / --sbs / --video (las2/commands/rig.py), else None
     if args.iters is not None and args.iters < 1:
         raise InputError(f"--iters must be at least 1, got {args.iters}")
-    pairs = resolve_pairs(args.left, args.right)
+    if rig is not None and args.video:
+        return rig.run_video(args, build_matcher)
+    intrinsics = intrinsics_from_args(args) if "ply" in kinds and (rig is None or rig.rectifier is None) else None
+    pairs = rig.resolve_pairs(args.left, args.right) if rig is not None else resolve_pairs(args.left, args.right)
     names = output_names(pairs)
     matcher = build_matcher(args)
     out_dir = Path(args.output_dir)
@@ -146,9 +154,17 @@ def run(args: argparse.Namespace) -> int:
     for (left_path, right_path), name in tqdm(
         list(zip(pairs, names, strict=True)), desc="predict", unit="pair", disable=len(pairs) < 2
     ):
-        left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
-        check_pair(left_rgb, right_rgb)
+        if rig is not None:
+            left_rgb, right_rgb = rig.load(left_path, right_path, name)
+        else:
+            left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
+            check_pair(left_rgb, right_rgb)
         result = matcher.predict(left_rgb, right_rgb)
+        if rig is not None:
+            written = rig.write(out_dir, name, kinds, result, left_rgb, args, intrinsics)
+            if len(pairs) == 1:
+                print(*written, sep="\n")
+            continue
         written = write_outputs(
             out_dir,
             name,
