@@ -486,6 +486,11 @@ def read_calibration(
     head = p.read_bytes()[:65536].decode("utf-8", errors="replace")
     if re.search(r"^\s*K_0\d\s*:", head, flags=re.M):
         return read_kitti_calibration(p, kitti_cameras)
+    if re.search(r"^\s*cam0\s*=", head, flags=re.M):
+        raise CalibrationError(
+            f"{p} is a Middlebury/ETH3D calib.txt of an already rectified pair: no rectification needed, pass it "
+            "to `las2 predict --calib` for the point cloud"
+        )
     data = _load_mapping(p)
     if isinstance(data, Mapping) and _lookup(data, _OPENCV_KEYS["K1"]) is None:
         if _is_camera_info(data) or any(_is_camera_info(v) for v in data.values()):

@@ -61,7 +61,10 @@ def add_calibration_arguments(group: Any, flag: str, required: bool = False) -> 
         help="unit of T in an OpenCV/ROS calibration (the target's square size unit; default m)",
     )
     group.add_argument(
-        "--kitti-cameras", default="2,3", help="KITTI raw cameras forming the pair (default 2,3 colour; 0,1 grey)"
+        "--kitti-cameras",
+        default="2,3",
+        metavar="A,B",
+        help="KITTI raw cameras forming the pair (default 2,3 colour; 0,1 grey)",
     )
 
 
@@ -166,7 +169,9 @@ def add_predict_arguments(parser: argparse.ArgumentParser) -> None:
         help="LEFT and RIGHT are videos (or LEFT one side-by-side video with --sbs): writes a turbo colour disparity "
         "video OUTDIR/<name>_disp.mp4 (--save does not apply; see --frames)",
     )
-    g.add_argument("--video-out", default=None, help="disparity video path (.mp4, .avi, or .mkv for lossless FFV1)")
+    g.add_argument(
+        "--video-out", default=None, metavar="PATH", help="disparity video path (.mp4, .avi, or .mkv for lossless FFV1)"
+    )
     g.add_argument(
         "--frames", default=None, metavar="KINDS", help="with --video: per-frame outputs among pfm,npy,png16"
     )
@@ -176,7 +181,9 @@ def add_predict_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --video: colour each frame by its own range (flickers); default: a range fixed from the first "
         "frame (1st-99th percentile + 10%%) or --vmin/--vmax",
     )
-    g.add_argument("--max-frames", type=int, default=None, help="with --video: stop after this many frame pairs")
+    g.add_argument(
+        "--max-frames", type=int, default=None, metavar="N", help="with --video: stop after this many frame pairs"
+    )
 
 
 def wanted(args: argparse.Namespace) -> bool:
