@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
             stats = predict_video(matcher, StereoFrames(left, right), folder / "pipelined.mp4", fps=30.0)
             rates["pipelined video"].append(stats.fps)
+            print("repetition:", ", ".join(f"{k} {v[-1]:.3g} pairs/s" for k, v in rates.items()), flush=True)
     print(
         f"clip: {args.frames} frame pairs of {args.width}x{args.height}; model las2-s ({matcher.weights_description}), "
         f"{args.threads} threads, optimize={args.optimize}; {args.reps} alternating repetitions"
@@ -88,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| path | pairs/s (best) | pairs/s (each repetition) |")
     print("|---|---|---|")
     for name, values in rates.items():
-        print(f"| {name} | {max(values):.2f} | {', '.join(f'{v:.2f}' for v in values)} |")
+        print(f"| {name} | {max(values):.3g} | {', '.join(f'{v:.3g}' for v in values)} |")
     best = {k: max(v) for k, v in rates.items()}
     print(
         f"pipelined / single-pair = {best['pipelined video'] / best['single-pair predict']:.2f}; "
