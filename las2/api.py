@@ -83,6 +83,10 @@ class StereoMatcher:
         optimize: run an inference-only copy of the model (BatchNorm folded, channels-last, GEMM blocks; see
             :func:`las2.deploy.inference.optimize_for_inference`): 1.5–2.5× faster on the CPU, outputs within
             1e-4 px of the reference model.
+        precision: ``"fp32"`` (default) or ``"bf16"``: with ``optimize`` the copy's weights are cast to bfloat16
+            and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16 autocast; the
+            disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy). Falls back
+            to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without native bf16.
     """
 
     def __init__(
@@ -94,9 +98,11 @@ class StereoMatcher:
         amp: str | None = None,
         threads: int | None = None,
         optimize: bool = False,
+        precision: str = "fp32",
     ) -> None:
         import torch
 
+        from las2.deploy.precision import check_precision
         from las2.deploy.runtime import set_threads
 
         if threads:
@@ -106,6 +112,9 @@ class StereoMatcher:
         if amp not in (None, "bf16", "fp16"):
             raise InputError(f"amp must be None, 'bf16' or 'fp16', got {amp!r}")
         self.device = resolve_device(device)
+        self.precision = check_precision(precision)
+        if self.precision == "bf16" and amp not in (None, "bf16"):
+            raise InputError(f"precision 'bf16' and amp {amp!r} contradict each other; give one of them")
         self.iters = iters
         self.amp = amp
         self.backend: Any = None
@@ -128,11 +137,22 @@ class StereoMatcher:
             self.model = create_model(self.model_name, weights=weights)
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
-            if optimize:
-                from las2.deploy.inference import optimize_for_inference
-
-                self.model = optimize_for_inference(self.model, inplace=True)
+            self._apply_precision(optimize)
+        else:
+            self.precision = "fp32"
         self._model_takes_iters = self.iters is not None and self.model is not None and _accepts_iters(self.model)
+
+    def _apply_precision(self, optimize: bool) -> None:
+        """Optimised copy and/or bf16 (weights cast with ``optimize``, autocast without); see ``precision``."""
+        from las2.deploy.precision import resolve_precision
+
+        self.precision = resolve_precision(self.precision, self.device)
+        if optimize:
+            from las2.deploy.inference import optimize_for_inference
+
+            self.model = optimize_for_inference(self.model, inplace=True, precision=self.precision)
+        elif self.precision == "bf16":
+            self.amp = "bf16"
 
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"

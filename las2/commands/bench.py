@@ -33,6 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--optimize", action="store_true", help="time the inference-only fast path (las2.deploy; same outputs)"
     )
+    parser.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default="fp32",
+        help="bf16: with --optimize bfloat16 weights (oneDNN/AMX), else bf16 autocast; fp32 with a warning where "
+        "the CPU has no native bf16",
+    )
     parser.add_argument("--batch-size", type=int, default=1, help="batch size (default 1)")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the results as JSON")
     parser.add_argument(
@@ -44,9 +51,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def format_table(results: list[dict]) -> str:
     """Markdown table of bench results."""
-    header = ["Model", "Size", "Device", "Threads", "AMP", "Median (ms)", "Mean (ms)", "P90 (ms)", "Min (ms)"]
+    header = [
+        "Model",
+        "Size",
+        "Device",
+        "Threads",
+        "AMP",
+        "Precision",
+        "Median (ms)",
+        "Mean (ms)",
+        "P90 (ms)",
+        "Min (ms)",
+    ]
     header += ["FPS", "Peak mem (MB)"]
-    lines = ["| " + " | ".join(header) + " |", "|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| " + " | ".join(header) + " |", "|---|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in results:
         lat = r["latency_ms"]
         mem = r.get("peak_memory_mb", r.get("peak_rss_mb"))
@@ -55,6 +73,7 @@ def format_table(results: list[dict]) -> str:
             mem_txt += f" (+{r['peak_rss_delta_mb']:.0f})"
         lines.append(
             f"| {r['model']} | {r['height']}x{r['width']} | {r['device']} | {r['threads']} | {r['amp']} "
+            f"| {r.get('precision', 'fp32')}{' opt' if r.get('optimize') else ''} "
             f"| {lat['median']:.1f} | {lat['mean']:.1f} | {lat['p90']:.1f} | {lat['min']:.1f} "
             f"| {r['fps']:.2f} | {mem_txt} |"
         )
@@ -78,6 +97,11 @@ def run(args: argparse.Namespace) -> int:
     if args.batch_size < 1:
         raise InputError(f"--batch-size must be at least 1, got {args.batch_size}")
     amp = "fp16" if args.fp16 else args.amp
+    from las2.commands.common import warnings_as_lines
+    from las2.deploy.precision import resolve_precision
+
+    with warnings_as_lines():
+        precision = resolve_precision(args.precision, device)
     options = {
         "height": height,
         "width": width,
@@ -88,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         "amp_dtype": amp,
         "compile": args.compile,
         "optimize": args.optimize,
+        "precision": precision,
         "batch_size": args.batch_size,
     }
     results = []

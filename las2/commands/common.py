@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
+import sys
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 from las2.errors import InputError
@@ -33,6 +37,14 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
         action="store_true",
         help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px)",
     )
+    parser.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default="fp32",
+        help="bf16: with --optimize, bfloat16 weights on oneDNN/AMX kernels (~2x faster on CPUs with AMX, "
+        "disparity within 0.01 px EPE of fp32); without it, bf16 autocast. Falls back to fp32 with a warning "
+        "where the CPU has no native bf16 (default: fp32)",
+    )
 
 
 def build_matcher(args: argparse.Namespace):
@@ -41,20 +53,42 @@ def build_matcher(args: argparse.Namespace):
     from las2.models.pretrained import default_model
 
     onnx_path = getattr(args, "onnx", None)
+    precision = getattr(args, "precision", "fp32")
     if onnx_path:
         from las2.deploy.onnx import OnnxMatcher
 
+        if precision != "fp32":
+            raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
         return OnnxMatcher(onnx_path, threads=args.threads)
     model = args.model or default_model()
     weights = None if args.weights in ("random", "none") else args.weights
-    return StereoMatcher(
-        model,
-        weights=weights,
-        device=args.device,
-        iters=args.iters,
-        threads=args.threads,
-        optimize=getattr(args, "optimize", False),
-    )
+    with warnings_as_lines():
+        return StereoMatcher(
+            model,
+            weights=weights,
+            device=args.device,
+            iters=args.iters,
+            threads=args.threads,
+            optimize=getattr(args, "optimize", False),
+            precision=precision,
+        )
+
+
+@contextlib.contextmanager
+def warnings_as_lines() -> Iterator[None]:
+    """Print las2's precision fallback warnings as one ``las2: warning: …`` line each on stderr."""
+    from las2.deploy.precision import PrecisionFallbackWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PrecisionFallbackWarning)
+        try:
+            yield
+        finally:
+            for record in caught:
+                if issubclass(record.category, PrecisionFallbackWarning):
+                    print(f"las2: warning: {record.message}", file=sys.stderr)
+                else:
+                    warnings.warn_explicit(record.message, record.category, record.filename, record.lineno)
 
 
 def _expand(spec: str) -> list[Path]:

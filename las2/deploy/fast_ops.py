@@ -10,6 +10,11 @@ checked against it in ``tests/deploy/test_fast_ops.py``:
   stack).
 - :func:`softmax_context_upsample` ↔ ``softmax`` over the 9 logits followed by
   ``las2.models.upsampling.context_upsample``, in bands of rows (less memory, cache-friendly).
+- :func:`regression_confidence_rows` ↔ ``disparity_regression`` followed by ``softmax_confidence``, on the
+  pixel rows of channels-last logits (float32 softmax straight from bfloat16 logits, a 3-tap gather for the
+  confidence instead of a D-wide mask).
+- :func:`normalize_image` ↔ ``las2.models.las2.ImageNormalizer`` in one pass, written in the compute dtype and
+  memory format.
 """
 
 from __future__ import annotations
@@ -168,3 +173,48 @@ def graph_context_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
     weights = softmax_channels(logits.float()).reshape(b, 9, h, sy, w, sx)
     out = (weights * neighbours.reshape(b, 9, h, 1, w, 1)).sum(dim=1)
     return out.reshape(b, 1, big_h, big_w)
+
+
+def regression_confidence_rows(logits: Tensor, radius: int = 1) -> tuple[Tensor, Tensor]:
+    """Soft-argmax disparity and its confidence from B×D×h×w logits, computed on the pixel rows.
+
+    Same values as ``las2.models.upsampling.disparity_regression`` then ``softmax_confidence`` (float
+    rounding): the softmax runs over the last axis of the B×h×w×D view (a view for channels-last logits),
+    in float32 whatever the logits' dtype; the confidence Σ_d p_d·1(|d − disparity| ≤ radius) reads the
+    2·radius + 1 hypotheses ⌈disparity − radius⌉ … with a gather instead of building a D-wide mask.
+
+    Args:
+        logits: B×D×h×w (fastest channels-last), float32 or bfloat16.
+        radius: integer hypothesis radius of the confidence.
+    Returns:
+        (disparity B×1×h×w float32 in quarter-resolution pixels, confidence B×1×h×w float32 in [0, 1]).
+    """
+    d = logits.shape[1]
+    prob = torch.softmax(logits.permute(0, 2, 3, 1), dim=-1, dtype=torch.float32)  # B×h×w×D
+    values = torch.arange(d, device=logits.device, dtype=torch.float32)
+    disparity = torch.matmul(prob, values)  # B×h×w
+    low = torch.ceil(disparity - radius).clamp_(min=0).long()
+    confidence = torch.zeros_like(disparity)
+    for k in range(2 * radius + 1):
+        index = low + k
+        inside = (index <= d - 1) & (index.to(disparity.dtype) <= disparity + radius)
+        taken = torch.gather(prob, -1, index.clamp(max=d - 1).unsqueeze(-1)).squeeze(-1)
+        confidence.add_(taken * inside)
+    return disparity.unsqueeze(1), confidence.clamp_(0.0, 1.0).unsqueeze(1)
+
+
+def normalize_image(image: Tensor, mean: Tensor, std: Tensor, dtype: torch.dtype, channels_last: bool) -> Tensor:
+    """(image / 255 − mean) / std as one multiply-add, written as ``dtype`` in the requested memory format.
+
+    Args:
+        image: B×3×H×W RGB in 0..255.
+        mean, std: 1×3×1×1 per-channel ImageNet statistics (of 0..1 images).
+    Returns:
+        B×3×H×W normalised image.
+    """
+    scale = 1.0 / (255.0 * std.float())
+    shift = -mean.float() / std.float()
+    out = torch.addcmul(shift, image.float(), scale)
+    if channels_last:
+        return out.to(dtype, memory_format=torch.channels_last)
+    return out.to(dtype)

@@ -192,7 +192,7 @@ class FastUpdateStep(nn.Module):
         # motion encoder: c = ReLU(convc2(ReLU(convc1 F))), e = ReLU(convd2(ReLU(convd1 δ))), m = ReLU(conv[c|e])
         c = torch.addmm(self.c1_b, lookup_rows, self.c1_w).relu_()
         c = self.convc2(from_rows(c, b, hh, ww))
-        e = self.convd2(self.convd1(disparity.contiguous(memory_format=torch.channels_last)))
+        e = self.convd2(self.convd1(disparity.to(h.dtype, memory_format=torch.channels_last)))
         x_rows = self._x_rows
         torch.addmm(self.m_b, as_rows(c), self.m_w_c, out=x_rows[:, :-1])
         x_rows[:, :-1].addmm_(as_rows(e), self.m_w_e).relu_()
@@ -253,6 +253,9 @@ class FastHRunner(nn.Module):
         super().__init__()
         self.model = model
         self.step = FastUpdateStep(model.update_block)
+        # float32, or bfloat16 when transform_modules cast the weights (precision="bf16"); the disparity,
+        # the lookup volumes and the final upsampling stay float32.
+        self.compute_dtype = model.update_block.gru04.conv1[0].weight.dtype
 
     def _lookup_rows(self, geometry: list[Tensor], pairs: list[Tensor], disp: Tensor, columns: Tensor) -> Tensor:
         """(B·h·w)×162 rows [geo_0 (g·T + t) | corr_0 (t) | geo_1 | corr_1] sampled around ``disp``."""
@@ -279,18 +282,21 @@ class FastHRunner(nn.Module):
         m = self.model
         check_input_size(left, right)
         cl = torch.channels_last
-        left_n = m.normalize(left).contiguous(memory_format=cl)
-        right_n = m.normalize(right).contiguous(memory_format=cl)
+        dtype = self.compute_dtype
+        left_n = m.normalize(left).to(dtype, memory_format=cl)
+        right_n = m.normalize(right).to(dtype, memory_format=cl)
         stem = m.stem_2(left_n)
         feats_l = m.fnet(left_n)
         right_p2 = m.fnet(right_n)[0]
         del right_n
         left_p2 = feats_l[0]
-        volume = groupwise_volume_pixels(left_p2, right_p2, m.num_disp, m.config.groups)  # B×h×w×G×D
+        # The volumes the lookup samples stay float32 (bf16 precision: the features are cast for them).
+        left_p2_f, right_p2_f = left_p2.float(), right_p2.float()
+        volume = groupwise_volume_pixels(left_p2_f, right_p2_f, m.num_disp, m.config.groups)  # B×h×w×G×D
         b, h, w, g, d = volume.shape
         n = b * h * w
-        cost = volume.mean(dim=3).permute(0, 3, 1, 2)  # B×D×h×w, channels-last
-        init_disp, prob = disparity_regression(m.cost_agg(cost, feats_l).contiguous())
+        cost = volume.mean(dim=3).permute(0, 3, 1, 2).to(dtype)  # B×D×h×w, channels-last
+        init_disp, prob = disparity_regression(m.cost_agg(cost, feats_l).float().contiguous())
         del cost
 
         hidden, context = m.cnet(left_p2)
@@ -299,19 +305,19 @@ class FastHRunner(nn.Module):
         geometry = [volume.view(n, g, 1, d)]
         del volume
         # all-pairs levels: A_l = left · pool^l(right) / C, as N×1×1×(w / 2^l) arrays per pixel
-        right_levels = [right_p2.float()]
+        right_levels = [right_p2_f]
         for _ in range(1, m.config.levels):
             geometry.append(pool_pairs(geometry[-1]))
             right_levels.append(pool_pairs(right_levels[-1]))
-        pairs = [all_pairs_correlation(left_p2, r).reshape(n, 1, 1, -1) for r in right_levels]
-        del right_levels, right_p2, feats_l
+        pairs = [all_pairs_correlation(left_p2_f, r).reshape(n, 1, 1, -1) for r in right_levels]
+        del right_levels, right_p2, right_p2_f, left_p2_f, feats_l
         columns = column_index(init_disp)
         self.step.start(inp.contiguous(memory_format=cl))
         hidden = hidden.contiguous(memory_format=cl)
         disp = init_disp
         mask = None
         for step in range(iters):
-            rows = self._lookup_rows(geometry, pairs, disp, columns)
+            rows = self._lookup_rows(geometry, pairs, disp, columns).to(dtype)
             hidden, mask, delta = self.step(hidden, rows, disp, att, need_mask=step == iters - 1)
             disp = disp + delta
         logits = m.spx_gru(m.spx_2_gru(mask, stem))

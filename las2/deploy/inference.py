@@ -20,9 +20,14 @@ transformations selected by :class:`InferenceOptions` (each can be switched off 
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
 - ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling;
 - ``fast_h`` (H only): the test-mode pass of :class:`las2.deploy.h_fast.FastHRunner` (fused conv + activation,
-  merged GRU gates, reused concatenation buffers, last-iteration-only mask head).
+  merged GRU gates, reused concatenation buffers, last-iteration-only mask head);
+- ``precision="bf16"``: a weight transform: every weight and buffer is cast to bfloat16 once and the network
+  runs in bfloat16 (oneDNN's AMX / AVX-512-BF16 kernels on CPUs that have them), except the input
+  normalisation, the soft-argmax, the confidence and the context upsampling, which stay float32; see
+  :mod:`las2.deploy.precision` for the supported precisions and their measured accuracy.
 
-The result reproduces the original model to float rounding (≤ 1e-3 px is tested on the reference vectors).
+In fp32 the result reproduces the original model to float rounding (≤ 1e-3 px is tested on the reference
+vectors).
 It is for inference only: no training-mode outputs, no gradients.
 """
 
@@ -49,7 +54,9 @@ from las2.deploy.fast_ops import (
     correlation_gather,
     correlation_inplace,
     graph_context_upsample,
+    normalize_image,
     regression_and_confidence,
+    regression_confidence_rows,
     softmax_context_upsample,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
@@ -70,6 +77,7 @@ class InferenceOptions:
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
     fast_h: bool = True  # LAS2-H: las2.deploy.h_fast.FastHRunner instead of the model's own forward
+    precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
 
     def describe(self) -> str:
         """Short text listing the enabled options (for benchmark tables)."""
@@ -124,6 +132,11 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
         p.requires_grad_(False)
     if options.channels_last:
         model.to(memory_format=torch.channels_last)
+    if options.precision == "bf16":
+        model.to(torch.bfloat16)
+        normalize = getattr(model, "normalize", None)
+        if normalize is not None:
+            normalize.float()  # images are normalised in float32, then cast (see InferenceModel._prepare)
     return counts
 
 
@@ -154,10 +167,24 @@ class InferenceModel(nn.Module):
     def config(self) -> Any:
         return getattr(self.model, "config", None)
 
+    @property
+    def compute_dtype(self) -> torch.dtype:
+        """The dtype the network runs in (float32, or bfloat16 for ``precision="bf16"``)."""
+        return torch.bfloat16 if self.options.precision == "bf16" else torch.float32
+
     def _prepare(self, image: Tensor) -> Tensor:
+        if self.options.precision == "bf16" and image.dtype != torch.bfloat16:
+            image = image.to(torch.bfloat16)
         if self.options.channels_last:
             return image.contiguous(memory_format=torch.channels_last)
         return image
+
+    def _normalized(self, image: Tensor) -> Tensor:
+        """The normalised image in the compute dtype and memory format (one pass; graphs keep the module)."""
+        norm = self.model.normalize
+        if self.options.graph_ops:
+            return self._prepare(norm(image))
+        return normalize_image(image, norm.image_mean, norm.image_std, self.compute_dtype, self.options.channels_last)
 
     def _feed_forward(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """S/M/L test pass → (full-res disparity B×1×H×W, quarter disparity B×1×h×w, quarter confidence)."""
@@ -168,16 +195,16 @@ class InferenceModel(nn.Module):
         m = self.model
         opts = self.options
         check_input_size(left, right)
-        left_n = self._prepare(m.normalize(left))
+        left_n = self._normalized(left)
         if opts.batch_views:
             b = left.shape[0]
-            both = m.fnet(torch.cat([left_n, self._prepare(m.normalize(right))], dim=0))
+            both = m.fnet(torch.cat([left_n, self._normalized(right)], dim=0))
             feats_l = [f[:b] for f in both]
             right_p2 = both[0][b:]
             del both
         else:
             # Only p2 of the right view is needed: its other levels and normalized image are dropped early.
-            right_p2 = m.fnet(self._prepare(m.normalize(right)))[0]
+            right_p2 = m.fnet(self._normalized(right))[0]
             feats_l = m.fnet(left_n)
         correlation = _CORRELATIONS.get(opts.fast_correlation or "", correlation_volume)
         cost = correlation(feats_l[0], right_p2, m.num_disp)
@@ -186,9 +213,11 @@ class InferenceModel(nn.Module):
         logits = m.cost_agg(cost, feats_l)
         del cost
         if opts.graph_ops:
-            disp, conf = regression_and_confidence(logits)
+            disp, conf = regression_and_confidence(logits.float())
+        elif opts.channels_last:
+            disp, conf = regression_confidence_rows(logits)
         else:
-            disp, prob = disparity_regression(logits.contiguous())
+            disp, prob = disparity_regression(logits.float().contiguous())
             conf = softmax_confidence(prob, disp)
         del logits
         weights_logits = m.refine_3(m.refine_2(m.refine_1(feats_l[0]), m.stem_2(left_n)))
@@ -278,6 +307,8 @@ def optimize_for_inference(
         :class:`InferenceModel` in eval mode on the model's device.
     """
     options = replace(options or InferenceOptions(), **overrides)
+    if options.precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision must be 'fp32' or 'bf16', got {options.precision!r}")
     if options.fast_correlation not in (None, *_CORRELATIONS):
         raise ValueError(f"fast_correlation must be one of {sorted(_CORRELATIONS)} or None")
     work = (model if inplace else copy.deepcopy(model)).eval()

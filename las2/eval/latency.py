@@ -128,6 +128,7 @@ def measure_latency(
     compile: bool = False,
     *,
     optimize: bool = False,
+    precision: str = "fp32",
     weights: str | None = None,
     batch_size: int = 1,
     seed: int = 0,
@@ -138,7 +139,8 @@ def measure_latency(
     ``nn.Module`` called as ``model(left, right, test_mode=True)`` on float B×3×H×W tensors in 0..255.
     ``threads`` sets ``torch.set_num_threads`` (and OpenCV's for SGBM). Returns keys ``model``, ``height``,
     ``width``, ``batch``, ``device``, ``device_name``, ``threads``, ``amp``, ``compile``, ``optimize``
-    (:func:`las2.deploy.inference.optimize_for_inference` applied), ``warmup``, ``runs``,
+    (:func:`las2.deploy.inference.optimize_for_inference` applied), ``precision`` (``"bf16"``: the optimised
+    copy's weights cast to bfloat16, or bf16 autocast without ``optimize``), ``warmup``, ``runs``,
     ``timing``, ``latency_ms`` (median/mean/p90/min/max/std), ``fps``, memory fields and ``times_ms``.
     """
     import torch
@@ -160,9 +162,15 @@ def measure_latency(
 
     if height % 32 or width % 32:
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
+    from las2.deploy.precision import check_precision
     from las2.deploy.runtime import amp_dtype as to_amp_dtype
 
     dtype = to_amp_dtype(amp_dtype)
+    precision = check_precision(precision)
+    if precision == "bf16" and not optimize:
+        if dtype not in (None, torch.bfloat16):
+            raise InputError("--precision bf16 and --amp fp16 contradict each other; give one of them")
+        dtype = torch.bfloat16  # the original model's bf16 path is autocast
     if isinstance(model, str):
         from las2.models.registry import canonical_name, create_model
 
@@ -176,7 +184,7 @@ def measure_latency(
     if optimize:  # the inference-only fast path of las2.deploy (BatchNorm folded, channels-last, ...)
         from las2.deploy.inference import optimize_for_inference
 
-        net = optimize_for_inference(net, inplace=True)
+        net = optimize_for_inference(net, inplace=True, precision=precision)
     if compile:
         net = torch.compile(net)
     if dev.type == "cuda":
@@ -204,6 +212,7 @@ def measure_latency(
         "amp": {None: "none", torch.float16: "fp16", torch.bfloat16: "bf16"}.get(dtype, str(dtype)),
         "compile": bool(compile),
         "optimize": bool(optimize),
+        "precision": precision,
         "warmup": warmup,
         "runs": runs,
         "torch_version": torch.__version__,

@@ -1,0 +1,95 @@
+"""Inference precision: ``"fp32"`` (default) or ``"bf16"``, and the check that the CPU can run bf16 fast.
+
+``bf16`` is a weight transform of the one model, not a second network:
+
+- with the optimised inference copy (``StereoMatcher(..., optimize=True, precision="bf16")``, ``las2 ...
+  --optimize --precision bf16``), :func:`las2.deploy.inference.optimize_for_inference` casts every weight to
+  bfloat16 once and runs convolutions and GEMMs in bfloat16 (oneDNN's AMX / AVX-512-BF16 kernels),
+  channels-last; the input normalisation, the soft-argmax, the confidence and the context upsampling stay
+  float32, and the disparity output is float32;
+- with the original model (no ``optimize``) it is ``torch.autocast`` to bfloat16 (weights stay float32 and are
+  cast per operation; slower than the cast copy on the CPU).
+
+Accuracy (shipped LAS2-S, the four ``real-mix`` pairs, against fp32): EPE 1.3659 against 1.3657 px, bad-2
+11.61 against 11.60 % (``las2 eval --dataset real-mix --root DATA --optimize --precision bf16``); see
+docs/deployment.md.
+
+CPUs without native bf16 instructions (AMX-BF16 or AVX512-BF16; oneDNN would emulate them, slower than
+fp32) fall back to fp32 with one :class:`PrecisionFallbackWarning`. ``int8`` is not offered: onnxruntime's
+static int8 quantisation was measured and did not pay (docs/deployment.md).
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from pathlib import Path
+
+from las2.errors import InputError
+
+PRECISIONS = ("fp32", "bf16")
+
+# CPU flags (Linux /proc/cpuinfo names) of instructions that run bfloat16 products natively.
+NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+class PrecisionFallbackWarning(UserWarning):
+    """The requested precision cannot run fast here; inference runs in fp32 instead."""
+
+
+def check_precision(precision: str | None) -> str:
+    """``None`` → ``"fp32"``; a name in :data:`PRECISIONS` is returned; anything else is an :class:`InputError`."""
+    if precision is None:
+        return "fp32"
+    text = str(precision).lower()
+    if text not in PRECISIONS:
+        hint = " (int8 is not offered: it did not pay on the CPU, see docs/deployment.md)" if text == "int8" else ""
+        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}{hint}")
+    return text
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_flags(path: str = "/proc/cpuinfo") -> frozenset[str]:
+    """The instruction-set flags of the first CPU listed in ``path`` (empty where it cannot be read)."""
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError:
+        return frozenset()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            return frozenset(value.split())
+    return frozenset()
+
+
+def cpu_bf16_support() -> tuple[bool, str]:
+    """(whether bf16 inference runs natively on this CPU, a one-line description of why or why not)."""
+    import torch
+
+    if not torch.backends.mkldnn.is_available():
+        return False, "this torch build has no oneDNN (mkldnn) backend"
+    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        return False, "oneDNN reports no bf16 support on this CPU"
+    flags = cpu_flags()
+    found = [f for f in NATIVE_BF16_FLAGS if f in flags]
+    if found:
+        return True, "native bf16 instructions: " + ", ".join(found)
+    if not flags:
+        return False, "the CPU's instruction flags cannot be read, so native bf16 is not assumed"
+    return False, "this CPU has neither AMX-BF16 nor AVX512-BF16 (oneDNN would emulate bf16, slower than fp32)"
+
+
+def resolve_precision(precision: str | None, device: str = "cpu") -> str:
+    """The precision inference will use: ``precision``, or ``"fp32"`` with one warning where bf16 is not native.
+
+    Args:
+        precision: ``"fp32"``, ``"bf16"`` or None (fp32).
+        device: ``"cpu"``, ``"cuda"``, ``"cuda:N"``; CUDA devices take bf16 as asked.
+    """
+    precision = check_precision(precision)
+    if precision == "bf16" and str(device).split(":")[0] == "cpu":
+        native, reason = cpu_bf16_support()
+        if not native:
+            warnings.warn(f"precision bf16 falls back to fp32: {reason}", PrecisionFallbackWarning, stacklevel=2)
+            return "fp32"
+    return precision
