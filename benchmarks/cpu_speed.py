@@ -85,6 +85,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
     "no_fast_h": ("all but the LAS2-H fast pass (H: its own forward)", {**_ALL, "fast_h": False}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
+    "eager_bf16": ("original model, bf16 autocast (precision='bf16' without optimize)", None),
+    "optimized_bf16": ("all optimisations, bf16 weights (precision='bf16')", {**_ALL, "precision": "bf16"}),
+    "conv_floor": ("pure 3x3 convolutions with the model's conv/GEMM MACs, fp32", None),
+    "conv_floor_bf16": ("pure 3x3 convolutions with the model's conv/GEMM MACs, bf16", None),
     "onnxruntime": ("onnxruntime 2 threads, fp32 graph of las2 export", None),
     "onnxruntime_own_ops": ("onnxruntime 2 threads, the model's own operations (graph_ops=False)", None),
 }
@@ -124,6 +128,15 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
                 return model(left, right, test_mode=True)
 
         return run_inference_mode
+    if variant == "eager_bf16":
+
+        def run_autocast() -> Any:
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+                return model(left, right, test_mode=True)
+
+        return run_autocast
+    if variant.startswith("conv_floor"):
+        return conv_floor_runner(model, height, width, torch.bfloat16 if variant.endswith("bf16") else torch.float32)
     if variant in ("onnxruntime", "onnxruntime_own_ops"):
         from las2.deploy.onnx import OnnxMatcher, export_onnx
 
@@ -147,6 +160,54 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
             return fast(left, right)
 
     return run_fast
+
+
+def model_macs(model: Any, height: int, width: int) -> int:
+    """Multiply-accumulates of the model's convolutions (incl. transposed and 1×1) at height×width, batch 1."""
+    import torch
+    from torch import nn
+
+    total = [0]
+
+    def hook(module: Any, inputs: Any, output: Any) -> None:
+        k = module.kernel_size[0] * module.kernel_size[1]
+        if isinstance(module, nn.ConvTranspose2d):
+            total[0] += inputs[0].numel() * module.out_channels // module.groups * k
+        else:
+            total[0] += output.numel() * module.in_channels // module.groups * k
+
+    handles = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))]
+    try:
+        with torch.inference_mode():
+            model(torch.rand(1, 3, height, width) * 255, torch.rand(1, 3, height, width) * 255, test_mode=True)
+    finally:
+        for h in handles:
+            h.remove()
+    return total[0]
+
+
+def conv_floor_runner(model: Any, height: int, width: int, dtype: Any) -> Callable[[], Any]:
+    """A pure convolution workload with the model's MACs: 3×3, 128→128 channels at 1/4 resolution,
+    channels-last, repeated (rounded up) until it has at least the model's convolution MACs."""
+    import math
+
+    import torch
+    import torch.nn.functional as F
+
+    macs = model_macs(model, height, width)
+    x = torch.randn(1, 128, height // 4, width // 4, dtype=dtype).contiguous(memory_format=torch.channels_last)
+    w = torch.randn(128, 128, 3, 3, dtype=dtype).contiguous(memory_format=torch.channels_last)
+    per_conv = x.shape[2] * x.shape[3] * 128 * 128 * 9
+    repeats = max(1, math.ceil(macs / per_conv))
+    print(f"  conv floor: model {macs / 1e9:.1f} GMAC, {repeats} x {per_conv / 1e9:.2f} GMAC convolutions", flush=True)
+
+    def run_floor() -> Any:
+        with torch.inference_mode():
+            for _ in range(repeats):
+                y = F.conv2d(x, w, padding=1)
+        return y
+
+    return run_floor
 
 
 def time_variants(

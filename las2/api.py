@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -87,6 +88,10 @@ class StereoMatcher:
             and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16 autocast; the
             disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy). Falls back
             to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without native bf16.
+
+    Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
+    padding run concurrently, the model calls are serialised by a lock (the fast LAS2-H pass keeps per-pass
+    buffers). For parallel inference, give each thread its own matcher.
     """
 
     def __init__(
@@ -119,6 +124,7 @@ class StereoMatcher:
         self.amp = amp
         self.backend: Any = None
         self.model: Any = None
+        self._lock = threading.Lock()  # one model call at a time (see the class docstring)
         if isinstance(model, torch.nn.Module):
             self.model_name = type(model).__name__
             self.model = model
@@ -185,7 +191,8 @@ class StereoMatcher:
         if any(p[0].shape != pairs[0][0].shape for p in pairs):
             raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
         if self.backend is not None:
-            return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
+            with self._lock:
+                return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
         return self._predict_tensors(pairs)
 
     def _predict_tensors(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
@@ -196,7 +203,7 @@ class StereoMatcher:
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
-        with torch.inference_mode(), _autocast(self.device, self.amp):
+        with self._lock, torch.inference_mode(), _autocast(self.device, self.amp):
             if hasattr(self.model, "infer"):
                 disparity, confidence = self.model.infer(left, right, **kwargs)
             else:

@@ -143,19 +143,21 @@ def run(args: argparse.Namespace) -> int:
         f"weights: {getattr(matcher, 'weights_description', '-')}",
         file=sys.stderr,
     )
-    for (left_path, right_path), name in tqdm(
-        list(zip(pairs, names, strict=True)), desc="predict", unit="pair", disable=len(pairs) < 2
-    ):
-        left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
+    from las2.pipeline import run_pipeline
+
+    def read(job):  # reader thread: decode and check one pair
+        left_rgb, right_rgb = to_rgb(job[0]), to_rgb(job[1])
         check_pair(left_rgb, right_rgb)
-        result = matcher.predict(left_rgb, right_rgb)
+        return left_rgb, right_rgb
+
+    def write(job, pair, result):  # writer thread
         written = write_outputs(
             out_dir,
-            name,
+            job[2],
             kinds,
             result.disparity,
             result.confidence,
-            left_rgb,
+            pair[0],
             intrinsics,
             args.vmin,
             args.vmax,
@@ -164,4 +166,8 @@ def run(args: argparse.Namespace) -> int:
         if len(pairs) == 1:
             for path in written:
                 print(path)
+
+    jobs = [(lp, rp, name) for (lp, rp), name in zip(pairs, names, strict=True)]
+    with tqdm(total=len(jobs), desc="predict", unit="pair", disable=len(jobs) < 2) as bar:
+        run_pipeline(jobs, read, lambda pair: matcher.predict(*pair), write, progress=bar.update)
     return 0

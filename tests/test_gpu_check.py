@@ -1,0 +1,53 @@
+"""The CPU-side parts of benchmarks/gpu_check.py (the GPU check itself needs a CUDA machine)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "gpu_check.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("gpu_check", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False)
+
+
+def test_compare_eval_and_report_merge(tmp_path: Path):
+    gpu_check = _module()
+    cpu = {"metrics": {"epe": 1.3657, "bad2.0": 11.60}}
+    assert gpu_check.compare_eval(cpu, {"metrics": {"epe": 1.3700, "bad2.0": 11.62}})["ok"] is True
+    assert gpu_check.compare_eval(cpu, {"metrics": {"epe": 1.3800, "bad2.0": 11.60}})["ok"] is False
+    gpu_check.write_json(tmp_path, "train", {"ok": True, "losses": [1.0]})
+    gpu_check.write_json(tmp_path, "nccl", {"ok": False, "error": "no GPU"})
+    proc = _run("report", "--out", str(tmp_path))
+    report = json.loads((tmp_path / "gpu_check.json").read_text())
+    assert proc.returncode == 1 and report["ok"] is False  # the failed nccl step fails the report
+    assert report["steps"]["train"]["losses"] == [1.0]
+    assert "missing" in report["steps"]["eval"]
+
+
+@pytest.mark.slow
+def test_train_and_latency_steps_run_on_the_cpu(tmp_path: Path):
+    proc = _run("train", "--out", str(tmp_path), "--device", "cpu", "--steps", "2", "--batch", "1")
+    proc.check_returncode()
+    train = json.loads((tmp_path / "train.json").read_text())
+    assert train["ok"] is True and len(train["losses"]) == 2 and train["amp"] == "bf16"
+    args = ["latency", "--out", str(tmp_path), "--device", "cpu", "--models", "las2-s", "--amps", "none"]
+    proc = _run(*args, "--height", "64", "--width", "128", "--warmup", "0", "--runs", "1")
+    proc.check_returncode()
+    rows = json.loads((tmp_path / "latency.json").read_text())["rows"]
+    assert [(r["model"], r["amp"], r["compile"]) for r in rows] == [("las2-s", "none", False)]
+    assert rows[0]["latency_ms"]["median"] > 0 and "error" not in rows[0]
+    assert _run("nccl", "--out", str(tmp_path), "--device", "cpu").returncode != 0  # refuses without torchrun
