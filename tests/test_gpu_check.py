@@ -40,7 +40,8 @@ def test_compare_eval_and_report_merge(tmp_path: Path):
 
 @pytest.mark.slow
 def test_train_and_latency_steps_run_on_the_cpu(tmp_path: Path):
-    proc = _run("train", "--out", str(tmp_path), "--device", "cpu", "--steps", "2", "--batch", "1")
+    args = ["--out", str(tmp_path), "--device", "cpu", "--height", "64", "--width", "128"]
+    proc = _run("train", *args, "--steps", "2", "--batch", "1")
     proc.check_returncode()
     train = json.loads((tmp_path / "train.json").read_text())
     assert train["ok"] is True and len(train["losses"]) == 2 and train["amp"] == "bf16"
