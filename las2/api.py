@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,6 +101,14 @@ class StereoMatcher:
             it is measured); off on CUDA/MPS and for a module you pass (it is used as given; ``optimize=True``
             transforms it in place). ``False`` runs the plain model, e.g. for bit-exact comparisons with
             :func:`las2.create_model`.
+        precision: ``"fp32"`` (default) or ``"bf16"``: with ``optimize`` the copy's weights are cast to bfloat16
+            and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16 autocast; the
+            disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy). Falls back
+            to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without native bf16.
+
+    Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
+    padding run concurrently, the model calls are serialised by a lock (the fast LAS2-H pass keeps per-pass
+    buffers). For parallel inference, give each thread its own matcher.
     """
 
     def __init__(
@@ -111,9 +120,11 @@ class StereoMatcher:
         amp: str | None = None,
         threads: int | None = None,
         optimize: bool | None = None,
+        precision: str = "fp32",
     ) -> None:
         import torch
 
+        from las2.deploy.precision import check_precision
         from las2.deploy.runtime import set_threads
 
         if threads is not None:
@@ -123,10 +134,14 @@ class StereoMatcher:
         if amp not in (None, "bf16", "fp16"):
             raise InputError(f"amp must be None, 'bf16' or 'fp16', got {amp!r}")
         self.device = resolve_device(device)
+        self.precision = check_precision(precision)
+        if self.precision == "bf16" and amp not in (None, "bf16"):
+            raise InputError(f"precision 'bf16' and amp {amp!r} contradict each other; give one of them")
         self.iters = iters
         self.amp = amp
         self.backend: Any = None
         self.model: Any = None
+        self._lock = threading.Lock()  # one model call at a time (see the class docstring)
         if isinstance(model, torch.nn.Module):
             self.model_name = type(model).__name__
             self.model = model
@@ -149,10 +164,9 @@ class StereoMatcher:
             optimize = self.device == "cpu" if optimize is None else optimize
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
-            if optimize:
-                from las2.deploy.inference import optimize_for_inference
-
-                self.model = optimize_for_inference(self.model, inplace=True)
+            self._apply_precision(optimize)
+        else:
+            self.precision = "fp32"
         self.optimized = bool(optimize) and self.model is not None
         self._model_takes_iters = self.iters is not None and self.model is not None and _accepts_iters(self.model)
 
@@ -163,6 +177,18 @@ class StereoMatcher:
             return float(getattr(self.backend, "max_disp", 192))
         config = getattr(self.model, "config", None)
         return float(getattr(config, "max_disp", 192))
+
+    def _apply_precision(self, optimize: bool | None) -> None:
+        """Optimised copy and/or bf16 (weights cast with ``optimize``, autocast without); see ``precision``."""
+        from las2.deploy.precision import resolve_precision
+
+        self.precision = resolve_precision(self.precision, self.device)
+        if optimize:
+            from las2.deploy.inference import optimize_for_inference
+
+            self.model = optimize_for_inference(self.model, inplace=True, precision=self.precision)
+        elif self.precision == "bf16":
+            self.amp = "bf16"
 
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
@@ -219,7 +245,8 @@ class StereoMatcher:
 
     def _predict_pairs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
         if self.backend is not None:
-            return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
+            with self._lock:
+                return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
         return self._predict_tensors(pairs)
 
     def _predict_tensors(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
@@ -230,7 +257,7 @@ class StereoMatcher:
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
-        with torch.inference_mode(), _autocast(self.device, self.amp):
+        with self._lock, torch.inference_mode(), _autocast(self.device, self.amp):
             if hasattr(self.model, "infer"):
                 disparity, confidence = self.model.infer(left, right, **kwargs)
             else:

@@ -132,6 +132,14 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
         help="use the inference-only fast path (BatchNorm folded, channels-last; same outputs within 1e-4 px; "
         "default: on for the CPU); --no-optimize runs the plain model",
     )
+    parser.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default="fp32",
+        help="bf16: with --optimize, bfloat16 weights on oneDNN/AMX kernels (~2x faster on CPUs with AMX, "
+        "disparity within 0.01 px EPE of fp32); without it, bf16 autocast. Falls back to fp32 with a warning "
+        "where the CPU has no native bf16 (default: fp32)",
+    )
 
 
 def weights_argument(text: str | None) -> str | None:
@@ -148,9 +156,12 @@ def build_matcher(args: argparse.Namespace):
 
     check_model_options(args)
     onnx_path = getattr(args, "onnx", None)
+    precision = getattr(args, "precision", "fp32")
     if onnx_path:
         from las2.deploy.onnx import OnnxMatcher
 
+        if precision != "fp32":
+            raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
         if args.model is not None or args.weights not in ("default", None):
             raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
         return OnnxMatcher(onnx_path, threads=args.threads)
@@ -161,6 +172,7 @@ def build_matcher(args: argparse.Namespace):
         iters=args.iters,
         threads=args.threads,
         optimize=getattr(args, "optimize", None),
+        precision=precision,
     )
 
 

@@ -174,9 +174,10 @@ def run(args: argparse.Namespace) -> int:
         f"weights: {getattr(matcher, 'weights_description', '-')}",
         file=sys.stderr,
     )
-    for (left_path, right_path), name in tqdm(
-        list(zip(pairs, names, strict=True)), desc="predict", unit="pair", disable=len(pairs) < 2
-    ):
+    from las2.pipeline import run_pipeline
+
+    def read(job):  # reader thread: decode (split, rectify) and check one pair
+        left_path, right_path, name = job
         if rig is not None:
             left_rgb, right_rgb = rig.load(left_path, right_path, name)
         else:
@@ -184,25 +185,32 @@ def run(args: argparse.Namespace) -> int:
             check_pair(left_rgb, right_rgb)
         if intrinsics is not None:
             intrinsics.check_image_size(*left_rgb.shape[:2], source=args.calib or "the camera options")
-        result = matcher.predict(left_rgb, right_rgb, scale=args.scale, max_disp=args.max_disp)
+        return left_rgb, right_rgb
+
+    def infer(pair):  # the calling thread, which owns the model
+        return matcher.predict(pair[0], pair[1], scale=args.scale, max_disp=args.max_disp)
+
+    def write(job, pair, result):  # writer thread
         if rig is not None:
-            written = rig.write(out_dir, name, kinds, result, left_rgb, args, intrinsics)
-            if len(pairs) == 1:
-                print(*written, sep="\n")
-            continue
-        written = write_outputs(
-            out_dir,
-            name,
-            kinds,
-            result.disparity,
-            result.confidence,
-            left_rgb,
-            intrinsics,
-            args.vmin,
-            args.vmax,
-            args.max_depth,
-        )
+            written = rig.write(out_dir, job[2], kinds, result, pair[0], args, intrinsics)
+        else:
+            written = write_outputs(
+                out_dir,
+                job[2],
+                kinds,
+                result.disparity,
+                result.confidence,
+                pair[0],
+                intrinsics,
+                args.vmin,
+                args.vmax,
+                args.max_depth,
+            )
         if len(pairs) == 1:
             for path in written:
                 print(path)
+
+    jobs = [(lp, rp, name) for (lp, rp), name in zip(pairs, names, strict=True)]
+    with tqdm(total=len(jobs), desc="predict", unit="pair", disable=len(jobs) < 2) as bar:
+        run_pipeline(jobs, read, infer, write, progress=bar.update)
     return 0

@@ -10,6 +10,8 @@ checked against it in ``tests/deploy/test_fast_ops.py``:
   stack).
 - :func:`softmax_context_upsample` ↔ ``softmax`` over the 9 logits followed by
   ``las2.models.upsampling.context_upsample``, in bands of rows (less memory, cache-friendly).
+- :func:`normalize_image` ↔ ``las2.models.las2.ImageNormalizer`` in one pass, written in the compute dtype and
+  memory format.
 """
 
 from __future__ import annotations
@@ -165,3 +167,20 @@ def graph_context_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
     weights = softmax_channels(logits.float()).reshape(b, 9, h, sy, w, sx)
     out = (weights * neighbours.reshape(b, 9, h, 1, w, 1)).sum(dim=1)
     return out.reshape(b, 1, big_h, big_w)
+
+
+def normalize_image(image: Tensor, mean: Tensor, std: Tensor, dtype: torch.dtype, channels_last: bool) -> Tensor:
+    """(image / 255 − mean) / std as one multiply-add, written as ``dtype`` in the requested memory format.
+
+    Args:
+        image: B×3×H×W RGB in 0..255.
+        mean, std: 1×3×1×1 per-channel ImageNet statistics (of 0..1 images).
+    Returns:
+        B×3×H×W normalised image.
+    """
+    scale = 1.0 / (255.0 * std.float())
+    shift = -mean.float() / std.float()
+    out = torch.addcmul(shift, image.float(), scale)
+    if channels_last:
+        return out.to(dtype, memory_format=torch.channels_last)
+    return out.to(dtype)
