@@ -27,6 +27,17 @@ class _Failure:
         self.error = error
 
 
+def put_unless_stopped(q: queue.Queue[Any], item: Any, stop: threading.Event, poll_s: float = 0.1) -> bool:
+    """Block until ``item`` is queued (True) or ``stop`` is set (False), polling every ``poll_s`` seconds."""
+    while not stop.is_set():
+        try:
+            q.put(item, timeout=poll_s)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
 def run_pipeline(
     jobs: Sequence[Any] | Iterable[Any],
     read: Callable[[Any], Any],
@@ -58,14 +69,7 @@ def run_pipeline(
     write_error: list[BaseException] = []
 
     def put(q: queue.Queue[Any], item: Any) -> bool:
-        """Block until ``item`` is queued or the pipeline is stopping (then False)."""
-        while not stop.is_set():
-            try:
-                q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
+        return put_unless_stopped(q, item, stop)
 
     def reader() -> None:
         try:

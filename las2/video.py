@@ -265,13 +265,9 @@ def prefetch(items: Iterable[Any], depth: int = 4) -> Iterator[Any]:
     stop = threading.Event()
 
     def put(item: Any) -> bool:
-        while not stop.is_set():
-            try:
-                slots.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
+        from las2.pipeline import put_unless_stopped
+
+        return put_unless_stopped(slots, item, stop)
 
     def produce() -> None:
         try:

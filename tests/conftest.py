@@ -16,3 +16,12 @@ def shared_dir() -> Path:
     if not path.is_dir():
         pytest.skip(f"shared material not found at {path} (expected a 'shared' folder beside the repo)")
     return path
+
+
+@pytest.fixture(scope="session")
+def motorcycle(shared_dir: Path) -> Path:
+    """The MiddEval3 quarter-resolution Motorcycle folder (im0.png, im1.png, disp0GT.pfm, calib.txt, …)."""
+    path = shared_dir / "data" / "MiddEval3" / "trainingQ" / "Motorcycle"
+    if not (path / "im0.png").is_file():
+        pytest.skip(f"MiddEval3 Motorcycle sample missing under {path}")
+    return path

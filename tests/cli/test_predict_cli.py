@@ -15,14 +15,6 @@ from las2.data.formats import read_pfm
 from las2.outputs import read_ply
 
 
-@pytest.fixture(scope="module")
-def motorcycle(shared_dir: Path) -> Path:
-    path = shared_dir / "data" / "MiddEval3" / "trainingQ" / "Motorcycle"
-    if not (path / "im0.png").is_file():
-        pytest.skip(f"MiddEval3 Motorcycle sample missing under {path}")
-    return path
-
-
 def test_predict_all_outputs_on_middlebury(motorcycle: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     rc = main(

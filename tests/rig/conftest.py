@@ -11,14 +11,6 @@ cv2 = pytest.importorskip("cv2", reason="rectification needs OpenCV (pip install
 
 
 @pytest.fixture(scope="session")
-def motorcycle(shared_dir: Path) -> Path:
-    path = shared_dir / "data" / "MiddEval3" / "trainingQ" / "Motorcycle"
-    if not (path / "im0.png").is_file():
-        pytest.skip(f"MiddEval3 Motorcycle sample missing under {path}")
-    return path
-
-
-@pytest.fixture(scope="session")
 def distorted_motorcycle(motorcycle: Path, tmp_path_factory) -> dict:
     """Motorcycle (rectified) warped into the raw images of a rig with a known rotation (≈0.5–0.9°), a 2 %
     focal-length difference and radial distortion; the rig's OpenCV YAML calibration is written beside them."""

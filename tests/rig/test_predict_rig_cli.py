@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from rig_helpers import assert_one_line_errors
 
 from las2.cli import main
 
@@ -55,10 +56,4 @@ def test_sbs_and_rig_option_errors(tmp_path: Path, capsys) -> None:
         ([str(tmp_path / "even.png"), str(tmp_path / "even.png"), "--unrectify"], "--unrectify needs --rectify"),
         (["--sbs", str(tmp_path / "even.png"), "--rectify", str(tmp_path / "none.yaml")], "not found"),
     ]
-    for argv, message in cases:
-        out = tmp_path / "out"
-        rc = main(["predict", *argv, "-o", str(out), "--model", "las2-s", "--weights", "random"])
-        err = capsys.readouterr().err
-        lines = [line for line in err.splitlines() if line.startswith("las2: error:")]
-        assert rc == 2 and len(lines) == 1 and message in lines[0], (argv, err)
-        assert not out.exists()
+    assert_one_line_errors(main, cases, tmp_path / "out", capsys)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rig_helpers import assert_one_line_errors
 
 from las2.cli import main
 from las2.errors import InputError
@@ -161,10 +162,4 @@ def test_video_errors(tmp_path: Path, capsys) -> None:
         ([str(tmp_path / "one.mkv"), "--frames", "npy"], "need --video"),
         (["--video", str(tmp_path / "one.mkv"), str(tmp_path / "one.mkv"), "--frames", "ply"], "unknown --frames"),
     ]
-    for argv, message in cases:
-        out = tmp_path / "out"
-        rc = main(["predict", *argv, "-o", str(out), "--model", "las2-s", "--weights", "random"])
-        err = capsys.readouterr().err
-        lines = [line for line in err.splitlines() if line.startswith("las2: error:")]
-        assert rc == 2 and len(lines) == 1 and message in lines[0], (argv, err)
-        assert not out.exists() or not any(out.iterdir())
+    assert_one_line_errors(main, cases, tmp_path / "out", capsys)
