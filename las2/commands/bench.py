@@ -108,11 +108,9 @@ def run(args: argparse.Namespace) -> int:
     if (height % 32 or width % 32) and not all(is_sgbm(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
     amp = "fp16" if args.fp16 else args.amp
-    from las2.commands.common import warnings_as_lines
     from las2.deploy.precision import resolve_precision
 
-    with warnings_as_lines():
-        precision = resolve_precision(args.precision, device)
+    precision = resolve_precision(args.precision, device)  # a fallback prints one las2: warning: line (las2.cli)
     options = {
         "height": height,
         "width": width,
