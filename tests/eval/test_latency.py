@@ -41,12 +41,12 @@ def test_measure_latency_tiny_module_cpu():
 def test_peak_rss_sees_a_large_allocation():
     class Hungry(TinyStereo):
         def forward(self, left, right, test_mode=False):
-            big = torch.ones(64 * 2**20 // 4)  # 64 MiB, touched
+            big = torch.ones(512 * 2**20 // 4)  # 512 MiB, touched: more than any freed heap a test run leaves
             return super().forward(left, right) + big[0]
 
     r = measure_latency(Hungry(), 32, 32, warmup=0, runs=1)
-    assert r["peak_rss_delta_mb"] > 50
-    assert r["peak_rss_mb"] >= r["rss_before_mb"] + 50
+    assert r["peak_rss_delta_mb"] > 400
+    assert r["peak_rss_mb"] >= r["rss_before_mb"] + 400
 
 
 def test_cpu_bf16_autocast_runs():
