@@ -1,4 +1,4 @@
-# The shipped default LAS2-S, stage 3 continued (session 3): the same data, filters and augmentation as
+# The shipped default LAS2-S, stage 3 continued: the same data, filters and augmentation as
 # default-s-stage3.yaml, started from that run's final weights with a fresh one-cycle schedule at the paper's
 # peak LR 2e-4 and a new data order. The first stage-3 run's loss was still falling when its schedule ended.
 #   LAS2_DATA=../shared/data las2 train las2:default-s-stage3b --out runs/default-s-stage3b
