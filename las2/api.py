@@ -208,8 +208,8 @@ class StereoMatcher:
                 ``scale = min(1, max_disparity / max_disp)``. Give ``scale`` or ``max_disp``, not both.
         Returns:
             :class:`StereoPrediction` with ``disparity`` (float32 H×W, px of the input resolution) and
-            ``confidence`` (float32 H×W in [0, 1]): the probability mass of the 1/4-resolution cost-volume softmax
-            within ±1 hypothesis (±4 px) of the soft-argmax estimate, resized bilinearly to the input size. High
+            ``confidence`` (float32 H×W in [0, 1], :func:`las2.models.confidence.confidence_map`): exp(−σ) of the
+            spread of the 1/4-resolution matching distribution, smoothed and resized to the input size. High
             where the matching cost has one sharp minimum, low where it is flat (textureless) or ambiguous
             (repetitive, occluded).
         """

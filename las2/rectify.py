@@ -27,7 +27,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import warnings
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -40,7 +39,6 @@ from las2.errors import InputError
 
 __all__ = [
     "CalibrationError",
-    "RectificationWarning",
     "StereoCalibration",
     "StereoRectifier",
     "VerticalOffset",
@@ -59,10 +57,6 @@ _ROTATION_TOL = 1e-3
 
 class CalibrationError(InputError):
     """A calibration file is missing keys, is unreadable, or describes an impossible rig."""
-
-
-class RectificationWarning(UserWarning):
-    """The rectified pair still shows vertical disparity, or the calibration looks suspicious."""
 
 
 def require_cv2(extra: str = "rig") -> Any:
@@ -734,10 +728,18 @@ class VerticalOffset:
     matches: int
     signed: float = float("nan")
 
-    @property
-    def ok(self) -> bool:
-        """True when measured and at most :data:`MAX_VERTICAL_OFFSET` px."""
-        return math.isfinite(self.median) and self.median <= MAX_VERTICAL_OFFSET
+    def problem(self, what: str) -> str | None:
+        """Why ``what`` (a rectified pair) is not to be trusted — not measured, or more than
+        :data:`MAX_VERTICAL_OFFSET` px of vertical offset — as one sentence; None when it is fine."""
+        if not math.isfinite(self.median):
+            return f"{what}: vertical offset after rectifying could not be measured ({self.matches} feature matches)"
+        if self.median > MAX_VERTICAL_OFFSET:
+            return (
+                f"{what}: the rectified pair still has {self.median:.2f} px median vertical offset "
+                f"(> {MAX_VERTICAL_OFFSET:g} px): the calibration does not fit these images (wrong file, cameras "
+                "moved, or LEFT/RIGHT swapped)"
+            )
+        return None
 
     def __str__(self) -> str:
         if not math.isfinite(self.median):
@@ -846,16 +848,3 @@ def vertical_offset(
         return VerticalOffset(float("nan"), len(dys))
     dy = np.asarray(dys)
     return VerticalOffset(float(np.median(np.abs(dy))), len(dys), float(np.median(dy)))
-
-
-def warn_if_misaligned(offset: VerticalOffset, what: str = "the rectified pair") -> None:
-    """Emit a :class:`RectificationWarning` when ``offset`` is above 1 px (or could not be measured)."""
-    if not math.isfinite(offset.median):
-        warnings.warn(f"{what}: vertical offset {offset}", RectificationWarning, stacklevel=2)
-    elif offset.median > MAX_VERTICAL_OFFSET:
-        warnings.warn(
-            f"{what} still has vertical disparity: {offset} (> {MAX_VERTICAL_OFFSET:g} px); the calibration "
-            "does not fit these images (wrong file, cameras moved, or LEFT/RIGHT swapped)",
-            RectificationWarning,
-            stacklevel=2,
-        )

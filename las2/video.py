@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
+from las2.pipeline import put_unless_stopped
 
 __all__ = [
     "StereoFrames",
@@ -163,12 +164,14 @@ class StereoFrames:
             raise InputError("give two videos (LEFT RIGHT), or one side-by-side video with sbs=True / --sbs")
         self.left, self.right, self.sbs, self.max_frames = Path(left), right and Path(right), sbs, max_frames
         self.info = probe(self.left)
+        self._right_frames = 0  # frames the right video's container reports (0: unknown or --sbs)
         if sbs:
             if self.info.width % 2:
                 raise InputError(f"{left}: a side-by-side video must have an even width, got {self.info.width} px")
             self.size = (self.info.width // 2, self.info.height)
         else:
             other = probe(self.right)
+            self._right_frames = other.frames
             if (other.width, other.height) != (self.info.width, self.info.height):
                 raise InputError(
                     f"the videos differ in size: {self.info.width}×{self.info.height} vs {other.width}×{other.height}"
@@ -188,8 +191,8 @@ class StereoFrames:
     def __len__(self) -> int:
         """Number of pairs as far as the container tells (0 when unknown)."""
         n = self.info.frames
-        if not self.sbs and self.right is not None:
-            other = probe(self.right).frames
+        if not self.sbs:
+            other = self._right_frames
             n = min(n, other) if n and other else 0
         return min(n, self.max_frames) if self.max_frames is not None and n else (self.max_frames or n)
 
@@ -223,10 +226,10 @@ class VideoWriter:
         self.frames = 0
 
     def write(self, rgb: np.ndarray) -> None:
-        cv2 = require_video()
         frame = np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[..., ::-1])  # RGB -> BGR
         h, w = frame.shape[:2]
         if self._writer is None:
+            cv2 = require_video()
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*self.fourcc), self.fps, (w, h))
             if not self._writer.isOpened():
@@ -265,8 +268,6 @@ def prefetch(items: Iterable[Any], depth: int = 4) -> Iterator[Any]:
     stop = threading.Event()
 
     def put(item: Any) -> bool:
-        from las2.pipeline import put_unless_stopped
-
         return put_unless_stopped(slots, item, stop)
 
     def produce() -> None:

@@ -100,8 +100,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         matcher = build_matcher(args)
         model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
-    save_dir = args.save_dir or Path("outputs") / "eval" / f"{model_name}_{args.dataset}"
-    prepare_output_dir(save_dir, flag="--save-dir")
+    save_dir = args.save_dir
+    if save_dir is None:  # a given --save-dir was checked before anything was loaded
+        save_dir = Path("outputs") / "eval" / f"{model_name}_{args.dataset}"
+        prepare_output_dir(save_dir, flag="--save-dir")
     result = evaluate(
         matcher,
         dataset,

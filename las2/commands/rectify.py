@@ -105,15 +105,15 @@ def write_rectified_calibration(out_dir: Path, rectifier) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from las2.commands.common import output_names
+    from las2.commands.common import check_number, output_names, prepare_output_dir
     from las2.rectify import vertical_offset
 
-    if args.lines < 0:
-        raise InputError(f"--lines must be a positive spacing in px, got {args.lines}")
+    check_number(args.lines, "--lines", ge=0, unit="px")
+    check_number(args.max_offset, "--max-offset", ge=0, unit="px")
     pairs = rig.expand_inputs(args.left, args.right, args.sbs)
     names = output_names(pairs)
     rectifier = rig.load_rectifier(args.calib, args)
-    out_dir = Path(args.output_dir)
+    out_dir = prepare_output_dir(args.output_dir)
     rig.info(f"las2 rectify: {len(pairs)} pair(s); {rectifier.describe()}")
     written: list[Path] = []
     for (left_path, right_path), name in tqdm(

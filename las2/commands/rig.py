@@ -8,7 +8,6 @@ the video mode.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -94,17 +93,10 @@ def load_rectifier(files: list[str], args: argparse.Namespace) -> Any:
 
 def report_offset(before: Any, after: Any, name: str) -> None:
     """Print the vertical offsets measured before/after rectification; warn above 1 px."""
-    from las2.rectify import MAX_VERTICAL_OFFSET
-
     info(f"{name}: vertical offset {before.median:.2f} px before rectifying, {after}")
-    if not math.isfinite(after.median):
-        warn(f"{name}: vertical offset after rectifying could not be measured ({after.matches} feature matches)")
-    elif after.median > MAX_VERTICAL_OFFSET:
-        warn(
-            f"{name}: the rectified pair still has {after.median:.2f} px median vertical offset "
-            f"(> {MAX_VERTICAL_OFFSET:g} px): the calibration does not fit these images (wrong file, cameras "
-            "moved, or LEFT/RIGHT swapped)"
-        )
+    problem = after.problem(name)
+    if problem is not None:
+        warn(problem)
 
 
 def expand_inputs(left: str, right: str | None, sbs: bool) -> list[tuple[Path, Path | None]]:
@@ -217,9 +209,6 @@ class RigPipeline:
     def resolve_pairs(self, left: str, right: str | None) -> list[tuple[Path, Path | None]]:
         return expand_inputs(left, right, self.sbs)
 
-    def describe(self) -> str | None:
-        return None if self.rectifier is None else self.rectifier.describe()
-
     def prepare(self, left_rgb: np.ndarray, right_rgb: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
         """Rectify (when asked); the first pair's vertical offset is measured and reported."""
         if self.rectifier is None:
@@ -282,11 +271,11 @@ class RigPipeline:
         """``las2 predict --video``: a colour disparity video (+ per-frame files), with progress and pairs/s."""
         from tqdm import tqdm
 
+        from las2.commands.common import check_number, prepare_output_dir
         from las2.commands.predict import write_outputs
         from las2.video import FOURCC, StereoFrames, predict_video
 
-        if args.max_frames is not None and args.max_frames < 1:
-            raise InputError(f"--max-frames must be at least 1, got {args.max_frames}")
+        check_number(args.max_frames, "--max-frames", ge=1)
         if self.sbs and args.right is not None:
             raise InputError("with --sbs give one side-by-side video, not LEFT and RIGHT")
         if not self.sbs and args.right is None:
@@ -295,7 +284,7 @@ class RigPipeline:
         bad = [k for k in frame_kinds if k not in FRAME_KINDS]
         if bad:
             raise InputError(f"unknown --frames kind(s) {', '.join(bad)}; choose from {','.join(FRAME_KINDS)}")
-        out_dir = Path(args.output_dir)
+        out_dir = prepare_output_dir(args.output_dir)  # before any model is loaded
         name = Path(args.left).stem
         output = Path(args.video_out) if args.video_out else out_dir / f"{name}_disp.mp4"
         if output.suffix.lower() not in FOURCC:

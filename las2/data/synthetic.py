@@ -526,8 +526,7 @@ def _hard_cases(
             half_width = rng.uniform(0.8, 2.5)
             theta = rng.uniform(0, np.pi)
             cx, cy = rng.uniform(0, w), rng.uniform(0, h)
-            extent = length
-            bbox = (cx - extent, cx + extent, cy - extent, cy + extent)
+            bbox = (cx - length, cx + length, cy - length, cy + length)
             d0 = rng.uniform(0.3, 1.0) * max_disp
             a, b, c = _fit_plane(
                 rng, d0, cx, cy, np.array(bbox[:2] * 2), np.repeat(bbox[2:], 2), 0.01 * max_disp, max_disp, 0.05

@@ -185,15 +185,14 @@ class InferenceModel(nn.Module):
         return normalize_image(image, norm.image_mean, norm.image_std, self.compute_dtype, self.options.channels_last)
 
     def _feed_forward(self, left: Tensor, right: Tensor, confidence: bool = False) -> tuple[Tensor, Tensor | None]:
-        """S/M/L test pass → (full-res disparity B×1×H×W px, full-res confidence B×1×H×W or None)."""
+        """S/M/L test pass → (full-res disparity B×1×H×W px, full-res confidence B×1×H×W or None); the inputs
+        were checked by :meth:`forward` / :meth:`infer`."""
         from las2.models.confidence import confidence_map
         from las2.models.cost_volume import correlation_volume
-        from las2.models.las2 import check_input_size
         from las2.models.upsampling import context_upsample, disparity_regression
 
         m = self.model
         opts = self.options
-        check_input_size(left, right)
         left_n = self._normalized(left)
         if opts.batch_views:
             b = left.shape[0]
@@ -307,8 +306,9 @@ def optimize_for_inference(
         :class:`InferenceModel` in eval mode on the model's device.
     """
     options = replace(options or InferenceOptions(), **overrides)
-    if options.precision not in ("fp32", "bf16"):
-        raise ValueError(f"precision must be 'fp32' or 'bf16', got {options.precision!r}")
+    from las2.deploy.precision import check_precision
+
+    options = replace(options, precision=check_precision(options.precision))
     if options.fast_correlation not in (None, *_CORRELATIONS):
         raise ValueError(f"fast_correlation must be one of {sorted(_CORRELATIONS)} or None")
     work = (model if inplace else copy.deepcopy(model)).eval()

@@ -27,15 +27,10 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
+from las2.eval.metrics import _to_numpy
 
 DEFAULT_FRACTIONS: tuple[float, ...] = tuple(float(f) for f in np.round(np.linspace(0.0, 0.95, 20), 6))
 """Removed fractions 0, 0.05, …, 0.95 (20 steps)."""
-
-
-def _as_array(x: Any) -> np.ndarray:
-    if hasattr(x, "detach"):  # torch.Tensor, without importing torch
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
 
 
 def _fractions(fractions: Sequence[float]) -> np.ndarray:
@@ -66,8 +61,8 @@ def sparsification_curve(error: Any, confidence: Any, fractions: Sequence[float]
     Returns:
         float64 array, one EPE per fraction (NaN everywhere when there is no pixel).
     """
-    err = _as_array(error).astype(np.float64).ravel()
-    conf = _as_array(confidence).astype(np.float64).ravel()
+    err = _to_numpy(error).astype(np.float64).ravel()
+    conf = _to_numpy(confidence).astype(np.float64).ravel()
     if err.shape != conf.shape:
         raise InputError(f"error has {err.size} values but confidence has {conf.size}")
     f = _fractions(fractions)
@@ -92,7 +87,7 @@ def sparsification_curve(error: Any, confidence: Any, fractions: Sequence[float]
 
 def oracle_curve(error: Any, fractions: Sequence[float] = DEFAULT_FRACTIONS) -> np.ndarray:
     """EPE (px) of the pixels left after removing the ``fractions`` with the largest errors (the lower bound)."""
-    err = np.sort(_as_array(error).astype(np.float64).ravel())[::-1]
+    err = np.sort(_to_numpy(error).astype(np.float64).ravel())[::-1]
     f = _fractions(fractions)
     if err.size == 0:
         return np.full(f.shape, np.nan)
@@ -102,7 +97,7 @@ def oracle_curve(error: Any, fractions: Sequence[float] = DEFAULT_FRACTIONS) -> 
 
 def random_curve(error: Any, fractions: Sequence[float] = DEFAULT_FRACTIONS) -> np.ndarray:
     """Expected EPE (px) after removing the ``fractions`` at random: the overall EPE at every fraction."""
-    err = _as_array(error).astype(np.float64).ravel()
+    err = _to_numpy(error).astype(np.float64).ravel()
     f = _fractions(fractions)
     return np.full(f.shape, err.mean() if err.size else np.nan)
 
@@ -168,14 +163,14 @@ def sparsification(
     Returns:
         :class:`Sparsification` over the scored pixels (non-finite predictions count as infinite errors).
     """
-    p = _as_array(pred).astype(np.float64)
-    g = _as_array(gt).astype(np.float64)
-    c = _as_array(confidence).astype(np.float64)
+    p = _to_numpy(pred).astype(np.float64)
+    g = _to_numpy(gt).astype(np.float64)
+    c = _to_numpy(confidence).astype(np.float64)
     p, g, c = (np.squeeze(x) if x.shape != g.shape or x.ndim > 2 else x for x in (p, g, c))
     g = np.squeeze(g)
     if p.shape != g.shape or c.shape != g.shape:
         raise InputError(f"shapes differ: prediction {p.shape}, ground truth {g.shape}, confidence {c.shape}")
-    mask = np.isfinite(g) & (g > 0) if valid is None else np.squeeze(_as_array(valid)).astype(bool) & np.isfinite(g)
+    mask = np.isfinite(g) & (g > 0) if valid is None else np.squeeze(_to_numpy(valid)).astype(bool) & np.isfinite(g)
     if mask.shape != g.shape:
         raise InputError(f"mask shape {mask.shape} differs from ground-truth shape {g.shape}")
     err = np.abs(p[mask] - g[mask])

@@ -70,13 +70,12 @@ class _CorrelationFunction(torch.autograd.Function):
 
 
 def _trace_or_compile() -> bool:
-    if torch.jit.is_tracing() or torch.jit.is_scripting():
-        return True
-    compiler = getattr(torch, "compiler", None)
-    if compiler is not None and compiler.is_compiling():
-        return True
-    onnx = getattr(torch, "onnx", None)
-    return bool(onnx is not None and onnx.is_in_onnx_export())
+    return (
+        torch.jit.is_tracing()
+        or torch.jit.is_scripting()
+        or torch.compiler.is_compiling()
+        or torch.onnx.is_in_onnx_export()
+    )
 
 
 def correlation_volume(left: Tensor, right: Tensor, num_disp: int = 48, backward: str = "fused") -> Tensor:
