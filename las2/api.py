@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
-from las2.imageio import check_pair, to_rgb
+from las2.image_input import check_pair, to_rgb
 
 
 @dataclass

@@ -701,7 +701,7 @@ class StereoRectifier:
 
 def _as_image(image: Any) -> np.ndarray:
     if isinstance(image, (str, Path)):
-        from las2.imageio import load_image
+        from las2.image_input import load_image
 
         return load_image(image)
     a = np.asarray(image)

@@ -41,7 +41,7 @@ def resolve_scale(scale: float | None, max_disp: float | None, model_max_disp: f
 
 def scaled_size(height: int, width: int, scale: float) -> tuple[int, int]:
     """(height, width) of an image resized by ``scale``; InputError when a side falls under 32 px."""
-    from las2.imageio import MIN_SIDE
+    from las2.image_input import MIN_SIDE
 
     h, w = max(1, round(height * scale)), max(1, round(width * scale))
     if h < MIN_SIDE or w < MIN_SIDE:

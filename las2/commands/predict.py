@@ -155,7 +155,7 @@ def _check_first_image(args: argparse.Namespace, intrinsics, left_path: Path) ->
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from las2.imageio import check_pair, to_rgb
+    from las2.image_input import check_pair, to_rgb
 
     kinds = parse_save(args.save)
     check_predict_args(args)

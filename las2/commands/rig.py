@@ -120,7 +120,7 @@ def expand_inputs(left: str, right: str | None, sbs: bool) -> list[tuple[Path, P
 
 def load_pair(left: Path, right: Path | None) -> tuple[np.ndarray, np.ndarray]:
     """RGB float32 views of one pair (split when ``right`` is None: a side-by-side frame), at least 32 px a side."""
-    from las2.imageio import MIN_SIDE, check_pair, load_image
+    from las2.image_input import MIN_SIDE, check_pair, load_image
     from las2.video import split_side_by_side
 
     if right is None:

@@ -437,7 +437,7 @@ class OnnxMatcher:
         Returns a :class:`las2.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
         [0, 1]).
         """
-        from las2.imageio import check_pair, to_rgb
+        from las2.image_input import check_pair, to_rgb
         from las2.scaling import resolve_scale, run_scaled
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)

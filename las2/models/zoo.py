@@ -24,7 +24,7 @@ def las2_l() -> LAS2:
 # LAS2-H (iterative) ----------------------------------------------------------------------------------
 from pathlib import Path  # noqa: E402
 
-from las2.models.init import init_from_m  # noqa: E402
+from las2.models.shared_base import init_from_m  # noqa: E402
 from las2.models.las2_h import LAS2_H as LAS2_H_CONFIG  # noqa: E402
 from las2.models.las2_h import LAS2H  # noqa: E402
 
@@ -37,7 +37,7 @@ def las2_h(iters: int = 4, init_from: str | Path | dict | None = None) -> LAS2H:
     """LAS2-H with ``iters`` default refinement steps (forward's ``iters=None`` uses it).
 
     ``init_from``: LAS2-M weights (path, ``"hf:…"`` or state dict) whose shared modules are copied in
-    (:func:`las2.models.init.init_from_m`); what was copied is in ``model.init_report`` (None otherwise).
+    (:func:`las2.models.shared_base.init_from_m`); what was copied is in ``model.init_report`` (None otherwise).
     """
     model = LAS2H(LAS2_H_CONFIG, iters=iters)
     if init_from is not None:

@@ -110,12 +110,12 @@ def frozen_parameters(model: nn.Module, prefixes: list[str]) -> list[str]:
 def set_frozen(model: nn.Module, prefixes: list[str], frozen: bool) -> None:
     """Freeze (no gradient; BatchNorm/Dropout in eval mode) or unfreeze the modules under ``prefixes``.
 
-    Top-level module names go through :func:`las2.models.init.freeze_base` / ``unfreeze_base`` (which LAS2-H's
+    Top-level module names go through :func:`las2.models.shared_base.freeze_base` / ``unfreeze_base`` (which LAS2-H's
     ``train()`` honours); dotted prefixes (any architecture) are handled here.
     """
     chosen = set(frozen_parameters(model, prefixes))
     if all(isinstance(getattr(model, p, None), nn.Module) for p in prefixes):
-        from las2.models.init import freeze_base, unfreeze_base
+        from las2.models.shared_base import freeze_base, unfreeze_base
 
         if frozen:
             freeze_base(model, tuple(prefixes))

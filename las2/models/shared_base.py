@@ -82,7 +82,7 @@ def init_from_m(
         weights: LAS2-M checkpoint: path, ``"hf:…"`` spec or state dict.
         modules: restrict copying to these top-level modules (e.g. ``BASE_MODULES``); None copies all that match.
     Returns:
-        An :class:`InitReport` (also logged at INFO level on ``las2.models.init``).
+        An :class:`InitReport` (also logged at INFO level on ``las2.models.shared_base``).
     Raises:
         CheckpointError: the checkpoint is not a LAS2-M state dict (another variant, or not LAS2 at all).
     """

@@ -10,7 +10,7 @@ import torch
 
 import las2
 from las2.errors import CheckpointError
-from las2.models.init import BASE_MODULES, freeze_base, init_from_m, unfreeze_base
+from las2.models.shared_base import BASE_MODULES, freeze_base, init_from_m, unfreeze_base
 
 HEAD_MODULES = ("spx_2_gru", "spx_gru", "cnet", "cam", "sam", "update_block")
 
@@ -33,7 +33,7 @@ def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
 
 
 def test_create_model_init_from_copies_the_shared_modules(m_state, caplog) -> None:
-    with caplog.at_level(logging.INFO, logger="las2.models.init"):
+    with caplog.at_level(logging.INFO, logger="las2.models.shared_base"):
         model = las2.create_model("las2-h", init_from=m_state)
     state = model.state_dict()
     report = model.init_report
