@@ -16,14 +16,26 @@ _LAZY = {
     "list_models": "las2.models.registry",
     "load_weights": "las2.models.weights",
     "StereoMatcher": "las2.api",
+    "StereoPrediction": "las2.prediction",
+    "InputPadder": "las2.padding",
 }
 
-__all__ = ["__version__", "StereoMatcher", "create_model", "list_models", "load_weights"]
+__all__ = [
+    "__version__",
+    "InputPadder",
+    "StereoMatcher",
+    "StereoPrediction",
+    "create_model",
+    "list_models",
+    "load_weights",
+]
 
 if TYPE_CHECKING:  # pragma: no cover
     from las2.api import StereoMatcher
     from las2.models.registry import create_model, list_models
     from las2.models.weights import load_weights
+    from las2.padding import InputPadder
+    from las2.prediction import StereoPrediction
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY)

@@ -9,83 +9,26 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from las2.classical import is_classical, is_classical_matcher
+from las2.devices import resolve_device
 from las2.errors import InputError
 from las2.image_input import check_pair, to_rgb
-
-
-@dataclass
-class StereoPrediction:
-    """Result for one pair.
-
-    Attributes:
-        disparity: float32 H×W, left-view disparity in pixels of the input resolution (x_right = x_left − d).
-        confidence: float32 H×W in [0, 1] (see :meth:`StereoMatcher.predict`), or None if the backend has none.
-    """
-
-    disparity: np.ndarray
-    confidence: np.ndarray | None
-
-
-class InputPadder:
-    """Replicate-pads B×C×H×W tensors to multiples of ``divis_by`` and crops results back.
-
-    The padding is split as evenly as possible, the smaller half on the left/top, as the official evaluation does.
-    """
-
-    def __init__(self, height: int, width: int, divis_by: int = 32) -> None:
-        pad_h = (-height) % divis_by
-        pad_w = (-width) % divis_by
-        self.height, self.width = height, width
-        self.pads = (pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2)  # left, right, top, bottom
-
-    def pad(self, *tensors: Any) -> list[Any]:
-        import torch.nn.functional as F
-
-        if not any(self.pads):
-            return list(tensors)
-        return [F.pad(t, self.pads, mode="replicate") for t in tensors]
-
-    def unpad(self, tensor: Any) -> Any:
-        left, _, top, _ = self.pads
-        return tensor[..., top : top + self.height, left : left + self.width]
-
-
-def resolve_device(device: str | None) -> str:
-    """``None``/``"auto"`` → ``"cuda"`` when available, else ``"cpu"``; ``"cpu"``, ``"cuda"``, ``"cuda:N"`` and
-    ``"mps"`` are checked to exist. Anything else is an :class:`InputError`."""
-    import re
-
-    import torch
-
-    if device in (None, "auto"):
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    text = str(device).strip().lower()
-    match = re.fullmatch(r"(cpu|cuda|mps)(?::(\d+))?", text)
-    if match is None or (match.group(2) is not None and match.group(1) != "cuda"):
-        raise InputError(f"unknown device {device!r}; use cpu, cuda, cuda:N, mps or auto")
-    kind, index = match.group(1), match.group(2)
-    if kind == "cuda":
-        if not torch.cuda.is_available():
-            raise InputError(f"device {device!r} requested but CUDA is not available")
-        if index is not None and int(index) >= torch.cuda.device_count():
-            raise InputError(f"device {device!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist")
-    if kind == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
-        raise InputError(f"device {device!r} requested but Apple MPS is not available")
-    return text
+from las2.padding import InputPadder
+from las2.prediction import StereoPrediction
 
 
 class StereoMatcher:
     """Disparity from rectified stereo pairs with a LAS2 model.
 
     Args:
-        model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``),
-            an already built ``torch.nn.Module`` following the LAS2 interface, or None (default): the variant of
+        model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``;
+            or an :class:`las2.models.sgbm.SGBMMatcher` configured by you), an already built ``torch.nn.Module``
+            following the LAS2 interface, or None (default): the variant of
             the ``weights`` checkpoint, or without a checkpoint the model whose trained weights ship with las2.
             A name that contradicts the checkpoint is a :class:`~las2.errors.CheckpointError`.
         weights: ``"default"`` (the weights shipped with las2 for this model, or random initialisation with a
@@ -126,6 +69,7 @@ class StereoMatcher:
 
         from las2.deploy.precision import check_precision
         from las2.deploy.runtime import set_threads
+        from las2.models.records import is_iterative
 
         if threads is not None:
             set_threads(threads)
@@ -146,13 +90,13 @@ class StereoMatcher:
             self.model_name = type(model).__name__
             self.model = model
             self.weights_description = "weights of the given module"
-        elif str(model).lower() == "sgbm":
-            from las2.models.sgbm import SGBMMatcher
+        elif is_classical(model) or is_classical_matcher(model):
+            from las2.classical import build_classical, check_no_weights
 
-            if weights is not None and str(weights) != "default":
-                raise InputError(f"sgbm is a classical matcher without weights; drop the weights ({weights})")
-            self.model_name = "sgbm"
-            self.backend = SGBMMatcher(threads=threads)
+            name = str(model).strip().lower() if isinstance(model, str) else "sgbm"
+            check_no_weights(name, weights)
+            self.backend = build_classical(name, threads=threads) if isinstance(model, str) else model
+            self.model_name = getattr(self.backend, "model_name", name)
             self.weights_description = "none (classical OpenCV StereoSGBM)"
         else:
             from las2.models.registry import create_model
@@ -168,7 +112,7 @@ class StereoMatcher:
         else:
             self.precision = "fp32"
         self.optimized = bool(optimize) and self.model is not None
-        self._model_takes_iters = self.iters is not None and self.model is not None and _accepts_iters(self.model)
+        self._model_takes_iters = self.iters is not None and self.model is not None and is_iterative(self.model)
 
     @property
     def max_disparity(self) -> float:
@@ -268,13 +212,6 @@ class StereoMatcher:
         return [
             StereoPrediction(disparity[i], None if confidence is None else confidence[i]) for i in range(len(pairs))
         ]
-
-
-def _accepts_iters(model: Any) -> bool:
-    import inspect
-
-    target = model.infer if hasattr(model, "infer") else model.forward
-    return "iters" in inspect.signature(target).parameters
 
 
 def _autocast(device: str, amp: str | None) -> Any:

@@ -1,4 +1,8 @@
-"""Turning user images (paths, PIL images, numpy arrays, tensors) into RGB arrays the models accept."""
+"""User images (files, PIL images, numpy arrays, tensors) → the RGB arrays the models take.
+
+:func:`read_image` is the one image-file reader (predict, eval and the datasets), with one 16-bit rule
+(:func:`sixteen_to_eight_bit`).
+"""
 
 from __future__ import annotations
 
@@ -12,57 +16,97 @@ from las2.errors import InputError
 
 MIN_SIDE = 32
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp", ".ppm", ".bmp", ".tif", ".tiff")
+"""File suffixes las2 reads as images (folders of pairs, dataset layouts, procedural textures)."""
 
-def load_image(path: str | Path) -> np.ndarray:
-    """Read an image file (PNG, JPEG, ... or a ``.npy`` array) as RGB float32 H×W×3 in 0..255.
+_SIXTEEN_BIT_MODES = ("I;16", "I;16B", "I;16L", "I;16N", "I")
 
-    16-bit images are scaled by 255/65535.
 
-    Raises :class:`InputError` naming the file when it is missing, not an image, or truncated.
+def sixteen_to_eight_bit(values: np.ndarray) -> np.ndarray:
+    """The one 16-bit rule: v (0..65535) → round(v / 257) as uint8 (0..255; 257 = 65535 / 255).
+
+    A 16-bit image thus gives exactly the pixels of its 8-bit version (the value an 8-bit export of the same
+    image holds), everywhere: ``las2 predict``, :class:`las2.StereoMatcher`, ``las2 eval`` and the training data.
+    Values outside 0..65535 (32-bit integer images) are clipped first.
+    """
+    v = np.clip(np.asarray(values, dtype=np.float64), 0, 65535)
+    return np.round(v / 257.0).astype(np.uint8)
+
+
+def read_image(path: str | Path, error: type[Exception] = InputError) -> np.ndarray:
+    """Read an image file (PNG, JPEG, WebP, PPM, BMP, TIFF; 8 or 16 bit) as uint8 RGB H×W×3.
+
+    The one image reader: ``las2 predict`` / :class:`las2.StereoMatcher` (through :func:`load_image`) and every
+    dataset (through :func:`las2.data.formats.read_image`) read files with it, so they see the same pixels.
+    Alpha is dropped, palettes expanded, grayscale tiled to 3 channels; 16-bit images follow
+    :func:`sixteen_to_eight_bit` (round(v / 257)); float images (mode ``F``) are taken as 0..255, rounded.
+
+    Raises ``error`` (:class:`InputError`; datasets pass :class:`las2.errors.DatasetError`) naming the file when
+    it is missing, not an image, or truncated.
     """
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
     if not path.exists():
-        raise InputError(f"no such file: {path}")
+        raise error(f"no such file: {path}")
     if not path.is_file():
-        raise InputError(f"not a file: {path}")
-    if path.suffix.lower() == ".npy":
+        raise error(f"not a file: {path}")
+    try:
+        with Image.open(path) as image:
+            image.load()  # decode now so that truncation is reported here, with the file name
+            return pil_to_uint8(image)
+    except UnidentifiedImageError:
+        raise error(f"not an image file: {path}") from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise error(f"cannot read image {path} (truncated or corrupt?): {exc}") from None
+
+
+def pil_to_uint8(image: Any) -> np.ndarray:
+    """PIL image of any common mode → uint8 RGB H×W×3 (16-bit: :func:`sixteen_to_eight_bit`)."""
+    mode = image.mode
+    if mode in _SIXTEEN_BIT_MODES:
+        arr = sixteen_to_eight_bit(np.asarray(image))
+    elif mode == "F":
+        arr = np.round(np.clip(np.asarray(image, dtype=np.float64), 0, 255)).astype(np.uint8)
+    elif mode in ("L", "1"):
+        arr = np.asarray(image.convert("L"))
+    elif mode == "RGB":
+        arr = np.asarray(image)
+    else:  # RGBA, LA, P, PA, CMYK, YCbCr, ...
+        arr = np.asarray(image.convert("RGB"))
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    return np.ascontiguousarray(arr, dtype=np.uint8)
+
+
+def load_image(path: str | Path) -> np.ndarray:
+    """Read an image file (see :func:`read_image`) or a ``.npy`` array as RGB float32 H×W×3 in 0..255.
+
+    16-bit images give round(v / 257) (:func:`sixteen_to_eight_bit`), the pixels ``las2 eval`` reads from the
+    same file. Raises :class:`InputError` naming the file when it is missing, not an image, or truncated.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".npy" and path.is_file():
         try:
             return array_to_rgb(np.load(path, allow_pickle=False))
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from exc
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read array {path}: {exc}") from exc
-    try:
-        with Image.open(path) as image:
-            image.load()
-            return pil_to_rgb(image)
-    except UnidentifiedImageError as exc:
-        raise InputError(f"not an image file: {path}") from exc
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise InputError(f"cannot read image {path} (truncated or corrupt?): {exc}") from exc
+    return read_image(path).astype(np.float32)
 
 
 def pil_to_rgb(image: Any) -> np.ndarray:
-    """PIL image of any common mode → RGB float32 H×W×3 in 0..255."""
-    mode = image.mode
-    if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
-        return array_to_rgb(np.asarray(image).astype(np.uint16))
-    if mode == "I":  # 32-bit integer, usually a 16-bit PNG opened by older Pillow
-        return array_to_rgb(np.clip(np.asarray(image), 0, 65535).astype(np.uint16))
-    if mode == "F":
-        return array_to_rgb(np.asarray(image, dtype=np.float32))
-    if mode not in ("RGB", "L"):
-        image = image.convert("RGB")
-    return array_to_rgb(np.asarray(image))
+    """PIL image of any common mode → RGB float32 H×W×3 in 0..255 (the pixels of :func:`pil_to_uint8`)."""
+    return pil_to_uint8(image).astype(np.float32)
 
 
 def array_to_rgb(array: np.ndarray) -> np.ndarray:
     """numpy image → RGB float32 H×W×3 in 0..255.
 
-    Accepts H×W (grayscale), H×W×1, H×W×3 (RGB) and H×W×4 (RGBA, alpha dropped); uint8 as is, uint16 scaled by
-    255/65535, floats taken as 0..255 (a warning is raised when a float image looks like it is in 0..1).
+    Accepts H×W (grayscale), H×W×1, H×W×3 (RGB) and H×W×4 (RGBA, alpha dropped); uint8 as is, uint16 by the
+    16-bit rule (round(v / 257), :func:`sixteen_to_eight_bit`), floats taken as 0..255 (a warning is raised
+    when a float image looks like it is in 0..1).
     """
     a = np.asarray(array)
     if a.ndim == 2:
@@ -78,7 +122,7 @@ def array_to_rgb(array: np.ndarray) -> np.ndarray:
     if a.dtype == np.uint8:
         out = a.astype(np.float32)
     elif a.dtype == np.uint16:
-        out = a.astype(np.float32) * (255.0 / 65535.0)
+        out = sixteen_to_eight_bit(a).astype(np.float32)
     elif np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
         out = a.astype(np.float32)
         finite = out[np.isfinite(out)]

@@ -72,13 +72,13 @@ def run_scaled(
     """Run ``predict_pairs`` on the pairs resized by ``scale`` and bring the results back to input resolution.
 
     Args:
-        predict_pairs: maps a list of (left, right) float32 H×W×3 RGB arrays to :class:`las2.api.StereoPrediction`.
+        predict_pairs: maps a list of (left, right) float32 H×W×3 RGB arrays to :class:`las2.StereoPrediction`.
         pairs: (left, right) float32 H×W×3 arrays in 0..255, all of one size.
         scale: resize factor (see :func:`resolve_scale`).
     Returns:
-        One :class:`las2.api.StereoPrediction` per pair, disparity (px of the input) and confidence H×W.
+        One :class:`las2.StereoPrediction` per pair, disparity (px of the input) and confidence H×W.
     """
-    from las2.api import StereoPrediction
+    from las2.prediction import StereoPrediction
 
     height, width = pairs[0][0].shape[:2]
     size = scaled_size(height, width, scale)

@@ -86,8 +86,8 @@ def format_table(results: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from las2.api import resolve_device
     from las2.commands.common import MAX_THREADS, check_number, prepare_output_file
+    from las2.devices import resolve_device
     from las2.errors import InputError
     from las2.eval.latency import SIZE_PRESETS, measure_latency, measure_latency_subprocess, parse_size
 
@@ -103,9 +103,9 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     device = resolve_device(args.device)
-    from las2.eval.matchers import is_sgbm
+    from las2.classical import size_multiple
 
-    if (height % 32 or width % 32) and not all(is_sgbm(m) for m in args.model):
+    if any(height % size_multiple(m) or width % size_multiple(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
     amp = "fp16" if args.fp16 else args.amp
     from las2.deploy.precision import resolve_precision

@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 import glob
 from pathlib import Path
+from typing import Any
 
 from las2.errors import InputError
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
-
+from las2.image_input import IMAGE_SUFFIXES
 
 # Upper bounds of size-like options: generous for real use, small enough that a typo fails fast instead of
 # exhausting memory or time.
@@ -61,9 +60,12 @@ def check_model_options(args: argparse.Namespace) -> None:
     """
     check_number(getattr(args, "threads", None), "--threads", ge=1, le=MAX_THREADS)
     check_number(getattr(args, "iters", None), "--iters", ge=1, le=MAX_ITERS)
+    from las2.classical import is_classical
+    from las2.models.select import weights_spec
+
     model, weights = getattr(args, "model", None), getattr(args, "weights", None)
-    if isinstance(model, str) and model.lower() == "sgbm" and weights not in ("default", None):
-        raise InputError(f"--model sgbm is a classical matcher without weights; drop --weights {weights}")
+    if is_classical(model) and weights_spec(weights) not in ("default", None):
+        raise InputError(f"--model {model} is a classical matcher without weights; drop --weights {weights}")
 
 
 def prepare_output_dir(path: str | Path, flag: str = "-o") -> Path:
@@ -143,36 +145,31 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
 
 
 def weights_argument(text: str | None) -> str | None:
-    """The --weights option as the API takes it ('random'/'none' → None)."""
-    return None if text in ("random", "none") else text
+    """The --weights option as the API takes it ('random'/'none' → None; :func:`las2.models.select.weights_spec`)."""
+    from las2.models.select import weights_spec
+
+    return weights_spec(text)
 
 
-def build_matcher(args: argparse.Namespace):
-    """A :class:`las2.StereoMatcher` (or ONNX matcher) from the common options.
+def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
+    """:func:`las2.matchers.build_matcher` from the common options (``options``: e.g. ``max_disp``,
+    ``sgbm_range`` for ``las2 eval``).
 
     Without --model the variant comes from the --weights checkpoint (or is the shipped model).
     """
-    from las2.api import StereoMatcher
+    from las2.matchers import build_matcher as build
 
     check_model_options(args)
-    onnx_path = getattr(args, "onnx", None)
-    precision = getattr(args, "precision", "fp32")
-    if onnx_path:
-        from las2.deploy.onnx import OnnxMatcher
-
-        if precision != "fp32":
-            raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
-        if args.model is not None or args.weights not in ("default", None):
-            raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
-        return OnnxMatcher(onnx_path, threads=args.threads)
-    return StereoMatcher(
+    return build(
         args.model,
-        weights=weights_argument(args.weights),
+        weights=args.weights,
         device=args.device,
-        iters=args.iters,
         threads=args.threads,
+        iters=getattr(args, "iters", None),
         optimize=getattr(args, "optimize", None),
-        precision=precision,
+        precision=getattr(args, "precision", "fp32"),
+        onnx=getattr(args, "onnx", None) or None,
+        **options,
     )
 
 

@@ -29,8 +29,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     import warnings
 
-    from las2.api import StereoMatcher
-    from las2.commands.common import check_model_options, prepare_output_dir, weights_argument
+    from las2.commands.common import build_matcher, check_model_options, prepare_output_dir
     from las2.commands.predict import write_outputs
     from las2.eval.benchmarks import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
@@ -41,9 +40,7 @@ def run(args: argparse.Namespace) -> int:
     left, right, gt, valid = pair["left"], pair["right"], pair["disparity"], pair["valid"]
     with warnings.catch_warnings():  # an untrained model is said below, in the weights line
         warnings.simplefilter("ignore")
-        matcher = StereoMatcher(
-            args.model, weights=weights_argument(args.weights), device=args.device, threads=args.threads
-        )
+        matcher = build_matcher(args)
     random_weights = matcher.weights_description.startswith("random")
     print(f"model:   {matcher.model_name} on {matcher.device}")
     print(f"weights: {matcher.weights_description}")

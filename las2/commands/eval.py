@@ -71,7 +71,6 @@ def run(args: argparse.Namespace) -> int:
     from las2.commands.common import MAX_DISPARITY, build_matcher, check_model_options, check_number, prepare_output_dir
     from las2.errors import InputError
     from las2.eval.benchmarks import load_benchmark
-    from las2.eval.matchers import is_sgbm
     from las2.eval.outputs import markdown_tables, summary_text, write_all
     from las2.eval.protocol import get_protocol
     from las2.eval.runner import evaluate
@@ -84,22 +83,8 @@ def run(args: argparse.Namespace) -> int:
         prepare_output_dir(args.save_dir, flag="--save-dir")
     protocol = get_protocol(args.dataset, max_disp=args.max_disp)
     dataset = load_benchmark(args.dataset, args.root)
-    if args.sgbm_range == "gt" and not is_sgbm(args.model or ""):
-        raise InputError("--sgbm-range gt applies to --model sgbm only")
-    if is_sgbm(args.model or "") and not args.onnx:
-        if args.sgbm_range == "gt":
-            from las2.eval.matchers import GroundTruthRangeSGBM
-
-            matcher = GroundTruthRangeSGBM(threads=args.threads)
-            model_name = "sgbm-gt-range"
-        else:
-            from las2.models.sgbm import SGBMMatcher
-
-            matcher = SGBMMatcher(max_disp=int(round(args.max_disp)), threads=args.threads)
-            model_name = "sgbm"
-    else:
-        matcher = build_matcher(args)
-        model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
+    matcher = build_matcher(args, max_disp=args.max_disp, sgbm_range=args.sgbm_range)
+    model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
     save_dir = args.save_dir
     if save_dir is None:  # a given --save-dir was checked before anything was loaded
         save_dir = Path("outputs") / "eval" / f"{model_name}_{args.dataset}"

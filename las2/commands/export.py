@@ -68,8 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from las2.api import StereoMatcher
-    from las2.commands.common import check_model_options, check_number, prepare_output_file, weights_argument
+    from las2.commands.common import check_model_options, check_number, prepare_output_file
     from las2.deploy.onnx import (
         DYNAMIC_WIDTH,
         FIXED_HEIGHT,
@@ -90,8 +89,10 @@ def run(args: argparse.Namespace) -> int:
     check_number(args.opset, "--opset", ge=MIN_OPSET, le=MAX_OPSET)
     check_number(args.height, "--height", ge=FIXED_HEIGHT[0], le=FIXED_HEIGHT[1], unit="px")
     check_number(args.width, "--width", ge=FIXED_WIDTH[0], le=FIXED_WIDTH[1], unit="px")
-    if args.model is not None and args.model.strip().lower() == "sgbm":
-        raise InputError("las2 export supports las2-s, las2-m, las2-l and las2-h, not sgbm")
+    from las2.classical import is_classical
+
+    if is_classical(args.model):
+        raise InputError(f"las2 export supports las2-s, las2-m, las2-l and las2-h, not {args.model}")
     if args.output.suffix.lower() != ".onnx":
         raise InputError(f"the output file must end in .onnx, got {args.output}")
     prepare_output_file(args.output)
@@ -100,10 +101,13 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     # the plain model: export writes its own graph (optimize=False keeps the module the exporters trace)
-    matcher = StereoMatcher(args.model, weights=weights_argument(args.weights), device="cpu", optimize=False)
+    from las2.matchers import build_matcher
+    from las2.models.registry import is_iterative
+
+    matcher = build_matcher(args.model, weights=args.weights, device="cpu", optimize=False)
     name, model = matcher.model_name, matcher.model
-    if args.iters is not None and name != "las2-h":
-        raise InputError(f"--iters applies to las2-h only ({name} is feed-forward)")
+    if args.iters is not None and not is_iterative(model):
+        raise InputError(f"--iters applies to iterative models such as las2-h only ({name} is feed-forward)")
     iters = args.iters
     tolerance = args.tolerance if args.tolerance is not None else (FP16_TOLERANCE if args.fp16 else FP32_TOLERANCE)
     sizes = [(args.height, args.width)]

@@ -66,7 +66,7 @@ __all__ = [
 
 log = logging.getLogger("las2.data")
 
-_IMG_EXT = (".png", ".jpg", ".jpeg", ".webp", ".ppm", ".bmp", ".tif", ".tiff")
+_IMG_EXT = formats.IMAGE_SUFFIXES
 
 
 @dataclass(slots=True)

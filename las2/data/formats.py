@@ -36,6 +36,8 @@ from typing import Any
 import numpy as np
 
 from las2.errors import DatasetError
+from las2.image_input import IMAGE_SUFFIXES  # noqa: F401  (re-exported for the dataset readers)
+from las2.image_input import read_image as _read_image_file
 
 PathLike = str | os.PathLike
 
@@ -80,30 +82,9 @@ def _open_pil(path: PathLike):
 
 
 def read_image(path: PathLike) -> np.ndarray:
-    """Read an 8- or 16-bit PNG/JPG/WebP/PPM image as uint8 RGB.
-
-    Returns:
-        uint8 array H×W×3. Alpha is dropped, palettes are expanded, grayscale is tiled to 3 channels, and
-        16-bit images are scaled to 8 bit (v / 257, rounded).
-    """
-    img = _open_pil(path)
-    mode = img.mode
-    if mode in ("I;16", "I;16L", "I;16B", "I;16N", "I", "F"):
-        arr = np.asarray(img).astype(np.float64)
-        if mode == "F":
-            arr = np.clip(arr, 0, 255)
-        else:
-            arr = np.clip(np.round(arr / 257.0), 0, 255)
-        arr = arr.astype(np.uint8)
-    elif mode in ("L", "1"):
-        arr = np.asarray(img.convert("L"))
-    elif mode == "RGB":
-        arr = np.asarray(img)
-    else:  # RGBA, LA, P, PA, CMYK, YCbCr, ...
-        arr = np.asarray(img.convert("RGB"))
-    if arr.ndim == 2:
-        arr = np.repeat(arr[:, :, None], 3, axis=2)
-    return np.ascontiguousarray(arr, dtype=np.uint8)
+    """Read an 8- or 16-bit PNG/JPG/WebP/PPM image as uint8 RGB H×W×3: :func:`las2.image_input.read_image`
+    (16-bit images: round(v / 257)), raising :class:`DatasetError`."""
+    return _read_image_file(path, error=DatasetError)
 
 
 def write_image(path: PathLike, image: np.ndarray, quality: int = 95) -> None:

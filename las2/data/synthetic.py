@@ -36,10 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from las2.image_input import IMAGE_SUFFIXES as _IMAGE_EXT
+
 __all__ = ["render_pair", "SyntheticStereoDataset", "default_max_disparity", "sample_seed"]
 
 _SHAPES = ("ellipse", "ring", "rect", "bar", "polygon", "blob")
-_IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff", ".ppm")
 
 
 def default_max_disparity(width: int) -> float:

@@ -71,16 +71,15 @@ def _check_size(height: int, width: int, dynamic: bool) -> None:
 
 
 def _is_iterative(model: Any) -> bool:
-    import inspect
+    from las2.models.records import is_iterative
 
-    target = getattr(model, "infer", None)
-    return target is not None and "iters" in inspect.signature(target).parameters
+    return bool(is_iterative(model))
 
 
 def _is_feed_forward(model: Any) -> bool:
-    from las2.models.las2 import LAS2
+    from las2.models.records import is_iterative
 
-    return isinstance(model, LAS2)
+    return is_iterative(model, default=None) is False
 
 
 def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = True, graph_ops: bool = True) -> Any:
@@ -409,7 +408,7 @@ class OnnxMatcher:
         :class:`las2.api.InputPadder`'s, so that the graph sees what PyTorch sees. Sizes whose padded size the
         graph does not take (another fixed size, or under a dynamic graph's minimum) are refused, because any
         other padding changes the disparities (the aggregation attends along whole rows)."""
-        from las2.api import InputPadder
+        from las2.padding import InputPadder
 
         left, right, top, bottom = InputPadder(height, width).pads
         padded = (height + top + bottom, width + left + right)
@@ -448,7 +447,7 @@ class OnnxMatcher:
         return self._predict_rgb(left_rgb, right_rgb)
 
     def _predict_rgb(self, left_rgb: np.ndarray, right_rgb: np.ndarray) -> Any:
-        from las2.api import StereoPrediction
+        from las2.prediction import StereoPrediction
 
         height, width = left_rgb.shape[:2]
         top, bottom, pad_l, pad_r = self._pads(height, width)

@@ -107,15 +107,6 @@ def _stats(times_ms: list[float]) -> dict[str, float]:
     }
 
 
-def _resolve_device(torch: Any, device: str) -> Any:
-    dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device cuda requested but CUDA is not available in this torch build/machine")
-    if dev.type not in ("cpu", "cuda"):
-        raise InputError(f"bench supports cpu and cuda devices, got {device!r}")
-    return dev
-
-
 def measure_latency(
     model: Any,
     height: int = DEFAULT_SIZE[0],
@@ -145,9 +136,10 @@ def measure_latency(
     """
     import torch
 
-    from las2.eval.matchers import is_sgbm
+    from las2.classical import is_classical
+    from las2.devices import resolve_torch_device
 
-    dev = _resolve_device(torch, device)
+    dev = resolve_torch_device(device, allowed=("cpu", "cuda"))
     default_warmup, default_runs = DEFAULT_RUNS["cuda" if dev.type == "cuda" else "cpu"]
     warmup = default_warmup if warmup is None else int(warmup)
     runs = default_runs if runs is None else int(runs)
@@ -157,8 +149,8 @@ def measure_latency(
         if threads < 1:
             raise InputError(f"threads must be >= 1, got {threads}")
         torch.set_num_threads(int(threads))
-    if isinstance(model, str) and is_sgbm(model):
-        return _measure_sgbm(height, width, warmup, runs, threads, seed)
+    if is_classical(model):
+        return _measure_classical(model, height, width, warmup, runs, threads, seed)
 
     if height % 32 or width % 32:
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
@@ -276,10 +268,12 @@ class _CpuPeak:
         return out
 
 
-def _measure_sgbm(height: int, width: int, warmup: int, runs: int, threads: int | None, seed: int) -> dict[str, Any]:
-    from las2.models.sgbm import SGBMMatcher
+def _measure_classical(
+    model: str, height: int, width: int, warmup: int, runs: int, threads: int | None, seed: int
+) -> dict[str, Any]:
+    from las2.classical import build_classical
 
-    matcher = SGBMMatcher(threads=threads)
+    matcher = build_classical(model, threads=threads)
     cv = matcher._cv
     rng = np.random.default_rng(seed)
     left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)

@@ -3,7 +3,7 @@
 A *matcher* is any object with ``predict(left, right)`` (or ``predict_sample(sample)``, which also sees the ground
 truth, for oracle baselines such as :class:`las2.eval.matchers.GroundTruthRangeSGBM`) taking uint8 H×W×3 RGB numpy
 images and returning either an object with a ``.disparity`` attribute (float32 H×W, pixels; e.g.
-``las2.StereoMatcher``'s result or :class:`las2.models.sgbm.StereoPrediction`), a ``(disparity, confidence)`` tuple,
+``las2.StereoMatcher``'s result or :class:`las2.StereoPrediction`), a ``(disparity, confidence)`` tuple,
 or the disparity array.
 Samples are dicts of the data contract (``left``, ``right``, ``disparity``, ``valid``, ``nonocc``, ``meta``).
 """

@@ -5,14 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from las2.errors import CheckpointError
+from las2.models.records import all_records
 
 OFFICIAL_REPO = "tomtomtommi/LiteAnyStereoV2"
-OFFICIAL_FILES = {
-    "las2-s": "LAS2_S.pth",
-    "las2-m": "LAS2_M.pth",
-    "las2-l": "LAS2_L.pth",
-    "las2-h": "LAS2_H.pth",
-}
+"""The authors' Hugging Face repository; each model record's ``official_file`` names its checkpoint there."""
+
+
+def official_files() -> dict[str, str]:
+    """``{model name: checkpoint file in OFFICIAL_REPO}`` for every model with an official release."""
+    return {r.name: r.official_file for r in all_records() if r.official_file is not None}
 
 
 def resolve_weights(spec: str | Path) -> Path:
@@ -36,16 +37,17 @@ def official_variant(spec: str | Path) -> str | None:
     text = str(spec)
     if text.startswith("hf:official/"):
         variant = text[len("hf:official/") :]
-        return variant if variant in OFFICIAL_FILES else None
+        return variant if variant in official_files() else None
     return None
 
 
 def _download(target: str) -> Path:
     if target.startswith("official/"):
         variant = target.split("/", 1)[1]
-        if variant not in OFFICIAL_FILES:
-            raise CheckpointError(f"no official checkpoint named {variant!r}; known: {', '.join(OFFICIAL_FILES)}")
-        repo, filename = OFFICIAL_REPO, OFFICIAL_FILES[variant]
+        files = official_files()
+        if variant not in files:
+            raise CheckpointError(f"no official checkpoint named {variant!r}; known: {', '.join(files)}")
+        repo, filename = OFFICIAL_REPO, files[variant]
     else:
         parts = target.split("/")
         if len(parts) < 3:

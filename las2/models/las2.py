@@ -139,3 +139,28 @@ class LAS2(nn.Module):
 LAS2_S = LAS2Config("las2-s", (1, 2, 4), 4.0)
 LAS2_M = LAS2Config("las2-m", (4, 8, 16), 4.0)
 LAS2_L = LAS2Config("las2-l", (8, 16, 32), 8.0)
+
+
+# Records: the facts las2 keeps about each model (see las2.models.records) ------------------------------------
+from functools import partial  # noqa: E402
+
+from las2.models.records import ModelRecord, register  # noqa: E402
+
+
+def _record(config: LAS2Config, label: str, agg_blocks: int, about: str, shipped: str | None = None) -> ModelRecord:
+    return ModelRecord(
+        name=config.name,
+        build=partial(LAS2, config),
+        description=f"{label}: feed-forward, {about}",
+        label=label,
+        config=config,
+        model_class=LAS2,
+        official_file=f"{label.replace('-', '_')}.pth",  # the file name in the authors' release
+        shipped_file=shipped,
+        agg_blocks=agg_blocks,
+    )
+
+
+register(_record(LAS2_S, "LAS2-S", 9, "aggregation depths (1, 2, 4), 6.0 M parameters", "las2_s.safetensors"))
+register(_record(LAS2_M, "LAS2-M", 30, "aggregation depths (4, 8, 16), 10.4 M parameters"))
+register(_record(LAS2_L, "LAS2-L", 58, "aggregation depths (8, 16, 32), MLP ratio 8, 27.1 M parameters"))

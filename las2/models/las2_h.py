@@ -215,3 +215,28 @@ class LAS2H(nn.Module):
         """
         result = self._run(left, right, None, iters, every=False)
         return result.predictions[-1], confidence_map(result.prob, result.init_disp, left.shape[-2:])
+
+
+# Record: the facts las2 keeps about LAS2-H (see las2.models.records) -----------------------------------------
+from las2.models.records import ModelRecord, register  # noqa: E402
+
+
+def build_las2_h(iters: int = 4) -> LAS2H:
+    """LAS2-H with random initialisation and ``iters`` default refinement steps (forward's ``iters=None``)."""
+    return LAS2H(LAS2_H, iters=iters)
+
+
+register(
+    ModelRecord(
+        name="las2-h",
+        build=build_las2_h,
+        description="LAS2-H: iterative (selective GRU, 4 iterations by default) on M's aggregation, 11.6 M parameters",
+        label="LAS2-H",
+        config=LAS2_H,
+        model_class=LAS2H,
+        official_file="LAS2_H.pth",
+        agg_blocks=30,  # M's aggregation, plus the iterative tail
+        iterative=True,
+        init_from="las2-m",
+    )
+)

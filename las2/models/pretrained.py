@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from las2.models.records import all_records
+
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
-# model name -> file name under las2/assets/
-SHIPPED: dict[str, str] = {"las2-s": "las2_s.safetensors"}  # docs/model-card-las2-s.md
+SHIPPED: dict[str, str] = {r.name: r.shipped_file for r in all_records() if r.shipped_file is not None}
+"""``{model name: file under las2/assets/}``, from the model records' ``shipped_file`` (LAS2-S:
+docs/model-card-las2-s.md)."""
 
 
 def default_weights(model_name: str) -> Path | None:

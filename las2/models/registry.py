@@ -1,4 +1,8 @@
-"""Model registry: ``las2.create_model("las2-m", weights=...)`` in the style of timm."""
+"""Model registry: ``las2.create_model("las2-m", weights=...)`` in the style of timm.
+
+The records (:mod:`las2.models.records`) live with the models; this module builds a model from its record and
+loads its weights.
+"""
 
 from __future__ import annotations
 
@@ -8,42 +12,46 @@ from typing import Any
 
 from torch import nn
 
-_REGISTRY: dict[str, Callable[..., nn.Module]] = {}
-_DESCRIPTIONS: dict[str, str] = {}
+from las2.models.records import (
+    ModelRecord,
+    all_records,
+    canonical_name,
+    get_record,
+    is_iterative,
+    register,
+)
 
-
-def canonical_name(name: str) -> str:
-    """``"LAS2_M"``, ``"las2m"`` and ``"las2-m"`` all mean ``"las2-m"``."""
-    key = name.strip().lower().replace("_", "-")
-    if key.startswith("las2") and not key.startswith("las2-") and len(key) > 4:
-        key = "las2-" + key[4:]
-    return key
+__all__ = [
+    "ModelRecord",
+    "canonical_name",
+    "create_model",
+    "get_record",
+    "is_iterative",
+    "list_models",
+    "model_description",
+    "register",
+    "register_model",
+]
 
 
 def register_model(name: str, description: str = "") -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
-    """Decorator registering a builder ``fn(**kwargs) -> nn.Module`` under ``name``."""
+    """Decorator registering a builder ``fn(**kwargs) -> nn.Module`` under ``name`` (a minimal record)."""
 
     def decorator(fn: Callable[..., nn.Module]) -> Callable[..., nn.Module]:
-        _REGISTRY[canonical_name(name)] = fn
-        _DESCRIPTIONS[canonical_name(name)] = description
+        register(ModelRecord(name=canonical_name(name), build=fn, description=description))
         return fn
 
     return decorator
 
 
-def _ensure_builtin() -> None:
-    import las2.models.zoo  # noqa: F401  (registers the built-in models)
-
-
 def list_models() -> list[str]:
     """Names accepted by :func:`create_model`."""
-    _ensure_builtin()
-    return sorted(_REGISTRY)
+    return [record.name for record in all_records()]
 
 
 def model_description(name: str) -> str:
-    _ensure_builtin()
-    return _DESCRIPTIONS.get(canonical_name(name), "")
+    record = get_record(name)
+    return record.description if record is not None else ""
 
 
 def create_model(
@@ -52,6 +60,7 @@ def create_model(
     *,
     backbone_weights: str | Path | dict | None = None,
     strict: bool = True,
+    init_from: str | Path | dict | None = None,
     **kwargs: Any,
 ) -> nn.Module:
     """Build a registered model, optionally loading weights.
@@ -64,23 +73,33 @@ def create_model(
             ``fasternet_t0``, optional dependency) or a timm-layout state dict / file. Ignored when ``weights``
             is given.
         strict: require every key to match (default).
-        **kwargs: passed to the builder (e.g. ``init_from`` for LAS2-H).
+        init_from: for a model whose record names ``init_from`` (LAS2-H: LAS2-M), that model's weights (path,
+            ``"hf:…"`` or state dict); the shared modules are copied in
+            (:func:`las2.models.shared_base.init_from_m`) and what was copied is in ``model.init_report``.
+        **kwargs: passed to the builder (e.g. ``iters`` for LAS2-H).
     Returns:
         The model in eval mode, on the CPU, fp32.
     """
-    _ensure_builtin()
-    key = canonical_name(name)
-    if key not in _REGISTRY:
+    record = get_record(name)
+    if record is None:
         from las2.errors import InputError
 
-        raise InputError(f"unknown model {name!r}; choose one of: {', '.join(sorted(_REGISTRY))}")
-    model = _REGISTRY[key](**kwargs)
+        raise InputError(f"unknown model {name!r}; choose one of: {', '.join(list_models())}")
+    model = record.build(**kwargs)
+    if init_from is not None:
+        if record.init_from is None:
+            from las2.errors import InputError
+
+            raise InputError(f"{record.name} has no init_from (no other model's weights initialise it)")
+        from las2.models.shared_base import init_from_m
+
+        model.init_report = init_from_m(model, init_from)
     if weights is not None:
         from las2.models.hub import resolve_weights
         from las2.models.weights import load_weights
 
         source = weights if isinstance(weights, dict) else resolve_weights(weights)
-        load_weights(model, source, strict=strict, model_name=key)
+        load_weights(model, source, strict=strict, model_name=record.name)
     elif backbone_weights is not None:
         from las2.models.weights import init_backbone_from_timm
 

@@ -23,11 +23,12 @@ Needs the optional dependency ``opencv-python-headless`` (extra ``las2[sgbm]``).
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from las2.errors import InputError
+from las2.prediction import StereoPrediction
 
 _MODES = {
     "sgbm": "STEREO_SGBM_MODE_SGBM",
@@ -38,13 +39,6 @@ _MODES = {
 
 
 UNCHECKED_CONFIDENCE = 0.5  # valid pixels whose match in the right view has no disparity to compare with
-
-
-class StereoPrediction(NamedTuple):
-    """Disparity (float32 H×W, px) and confidence (float32 H×W in [0, 1])."""
-
-    disparity: np.ndarray
-    confidence: np.ndarray
 
 
 def _cv2() -> Any:

@@ -19,8 +19,6 @@ from las2.errors import CheckpointError
 BASE_MODULES: tuple[str, ...] = ("fnet", "cost_agg")
 """Top-level modules of LAS2-H that LAS2-M provides and :func:`freeze_base` freezes by default."""
 
-_M_BLOCKS = 30  # FasterNet blocks in LAS2-M's aggregation
-
 logger = logging.getLogger(__name__)
 
 
@@ -86,11 +84,12 @@ def init_from_m(
     Raises:
         CheckpointError: the checkpoint is not a LAS2-M state dict (another variant, or not LAS2 at all).
     """
+    from las2.models.records import get_record, record_for_state
     from las2.models.weights import describe_state_dict
 
     state, source = _load(weights)
-    described, blocks = describe_state_dict(state)
-    if blocks != _M_BLOCKS or any(k.startswith("update_block.") for k in state):
+    described, _ = describe_state_dict(state)
+    if record_for_state(state) is not get_record("las2-m"):
         raise CheckpointError(f"init_from expects LAS2-M weights, but {source} is {described}")
     mine = model.state_dict()
     wanted = set(mine) if modules is None else {k for k in mine if k.split(".", 1)[0] in modules}

@@ -15,9 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from las2.errors import CheckpointError
-
-_AGG_BLOCK = re.compile(r"^cost_agg\.(.+)\.block\.spatial_mixing\.partial_conv3\.weight$")
-_KNOWN_BLOCK_COUNTS = {9: "LAS2-S", 30: "LAS2-M", 58: "LAS2-L"}
+from las2.models.records import checkpoint_identity, record_for_state
 
 
 @dataclass
@@ -110,38 +108,32 @@ def normalize_state_dict(raw: object, source: str = "checkpoint") -> dict[str, T
 
 
 def describe_state_dict(state: dict[str, Tensor]) -> tuple[str, int]:
-    """Name the LAS2 variant a state dict belongs to.
+    """Name the LAS2 variant a state dict belongs to (by the model records' ``agg_blocks`` / ``iterative``).
 
     Returns (description such as ``"LAS2-M (30 aggregation blocks)"``, number of aggregation FasterNet blocks).
     """
-    blocks = sum(1 for k in state if _AGG_BLOCK.match(k))
-    if any(k.startswith("update_block.") for k in state):
-        return f"LAS2-H (iterative, {blocks} aggregation blocks)", blocks
+    blocks, iterative = checkpoint_identity(state)
+    record = record_for_state(state)
+    if iterative:
+        name = record.label if record is not None else "an unknown iterative LAS2 variant"
+        return f"{name} (iterative, {blocks} aggregation blocks)", blocks
     if blocks == 0:
         return "not a LAS2 checkpoint (no aggregation blocks)", 0
-    name = _KNOWN_BLOCK_COUNTS.get(blocks, "an unknown LAS2 variant")
+    name = record.label if record is not None else "an unknown LAS2 variant"
     return f"{name} ({blocks} aggregation blocks)", blocks
 
 
 def variant_of(state: dict[str, Tensor]) -> str | None:
     """Registry name (``las2-s``, ``las2-m``, ``las2-l`` or ``las2-h``) of the variant a state dict belongs to,
     or None when it is not a known LAS2 variant (see :func:`describe_state_dict`)."""
-    from las2.models.registry import canonical_name
-
-    _, blocks = describe_state_dict(state)
-    if blocks not in _KNOWN_BLOCK_COUNTS:
-        return None
-    if any(k.startswith("update_block.") for k in state):
-        return "las2-h" if _KNOWN_BLOCK_COUNTS[blocks] == "LAS2-M" else None
-    return canonical_name(_KNOWN_BLOCK_COUNTS[blocks])
+    record = record_for_state(state)
+    return record.name if record is not None else None
 
 
 def _variant_mismatch(model: nn.Module, model_name: str, state: dict[str, Tensor]) -> str | None:
-    mine = model.state_dict()
-    described, theirs = describe_state_dict(state)
-    _, expected = describe_state_dict(mine)
-    iterative_mine = any(k.startswith("update_block.") for k in mine)
-    iterative_theirs = any(k.startswith("update_block.") for k in state)
+    described, _ = describe_state_dict(state)
+    expected, iterative_mine = checkpoint_identity(model.state_dict())
+    theirs, iterative_theirs = checkpoint_identity(state)
     if theirs != expected:
         return f"checkpoint is {described}; {model_name} expects {expected}"
     if iterative_mine != iterative_theirs:

@@ -36,16 +36,11 @@ class DistInfo:
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """``auto`` → this process's CUDA device when available, else CPU; ``cuda`` → ``cuda:local_rank``."""
-    from las2.errors import InputError
+    """``auto`` → this process's CUDA device when available, else CPU; ``cuda`` → ``cuda:local_rank``
+    (:func:`las2.devices.resolve_torch_device`)."""
+    from las2.devices import resolve_torch_device
 
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise InputError("device=cuda was requested but CUDA is not available")
-        return torch.device(name if ":" in name else f"cuda:{local_rank}")
-    return torch.device(name)
+    return resolve_torch_device(name, local_rank=local_rank)
 
 
 def setup(device: str = "auto") -> DistInfo:

@@ -120,11 +120,11 @@ def make_teacher(
     path = Path(text)
     if path.is_dir():
         return FolderTeacher(path, png_scale)
-    if text.lower() == "sgbm":
-        from las2.models.sgbm import SGBMMatcher
+    from las2.classical import is_classical
+    from las2.matchers import build_matcher
 
-        return MatcherTeacher(SGBMMatcher())
-    from las2.api import StereoMatcher
+    if is_classical(text):
+        return MatcherTeacher(build_matcher(text, weights=weights, device="cpu"))
 
     if path.suffix in (".pt", ".pth") and path.is_file():
         from las2.models.weights import load_checkpoint_file
@@ -141,17 +141,17 @@ def make_teacher(
             section.weights = section.init_from = section.backbone_weights = None
             model = build_model(section)
             load_state_strict(model, obj["model"], str(path))
-            return MatcherTeacher(StereoMatcher(model=model.eval(), device=device))
+            return MatcherTeacher(build_matcher(model.eval(), device=device))
     if path.suffix in (".pt", ".pth", ".safetensors", ".bin") and path.is_file():  # e.g. the authors' LAS2_M.pth
         if weights is not None:
             raise InputError(f"--teacher {path} is a checkpoint already; drop --weights")
-        return MatcherTeacher(StereoMatcher(weights=path, device=device))  # the variant is read from the file
+        return MatcherTeacher(build_matcher(weights=path, device=device))  # the variant is read from the file
     if weights is None:
         raise InputError(
             f"teacher {text!r} needs weights (--weights PATH, or --weights default for the weights shipped with las2);"
             " a randomly initialised teacher would write meaningless labels"
         )
-    return MatcherTeacher(StereoMatcher(model=text, weights=weights, device=device))
+    return MatcherTeacher(build_matcher(text, weights=weights, device=device))
 
 
 # ----------------------------------------------------------------------------------------------- masks

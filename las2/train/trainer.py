@@ -315,7 +315,9 @@ class Trainer:
                 with torch.no_grad():
                     t_out = run_model(self.teacher.model, left, right, features=True)
         if self.loss_mode is None:
-            iterative = getattr(self.model, "iterative", None)
+            from las2.models.records import is_iterative
+
+            iterative = is_iterative(self.model, default=None)
             self.loss_mode = "sequence" if (iterative or (iterative is None and len(out.predictions) > 2)) else "final"
         clamp = cfg.loss.clamp if cfg.stage == 3 else None
         if cfg.stage == 3 and clamp is None:
@@ -406,10 +408,10 @@ class Trainer:
         if not self.val_sets:
             dist_util.barrier()
             return
-        from las2.api import StereoMatcher
         from las2.eval.runner import evaluate
+        from las2.matchers import build_matcher
 
-        matcher = StereoMatcher(model=self.model, device=str(self.info.device))
+        matcher = build_matcher(self.model, device=str(self.info.device))
         results: dict[str, dict[str, float]] = {}
         try:
             for label, ds, proto in self.val_sets:

@@ -240,5 +240,5 @@ def test_read_image_errors(tmp_path):
     (tmp_path / "junk.png").write_bytes(b"not an image at all")
     with pytest.raises(DatasetError, match="junk.png"):
         formats.read_image(tmp_path / "junk.png")
-    with pytest.raises(DatasetError, match="not found"):
+    with pytest.raises(DatasetError, match="no such file"):
         formats.read_image(tmp_path / "nope.png")

@@ -1,0 +1,84 @@
+"""One factory for every matcher: the LAS2 models, the classical SGBM baseline and exported ONNX graphs.
+
+>>> matcher = las2.matchers.build_matcher("las2-m", weights="LAS2_M.pth", device="cpu", threads=2)
+>>> matcher.predict(left, right).disparity          # float32 H×W, px
+
+Every command and module that needs a matcher asks :func:`build_matcher`; whether a name means a classical
+matcher (no weights, no network, any input size) is decided in one place, :func:`las2.classical.is_classical`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from las2.classical import build_classical, check_no_weights, is_classical
+from las2.errors import InputError
+
+
+def is_onnx(name: Any) -> bool:
+    """Whether ``name`` is the path of an exported ONNX graph (``*.onnx``)."""
+    return isinstance(name, str | Path) and str(name).lower().endswith(".onnx")
+
+
+def build_matcher(
+    name: Any = None,
+    weights: str | Path | None = "default",
+    device: str | None = "cpu",
+    threads: int | None = None,
+    *,
+    iters: int | None = None,
+    optimize: bool | None = None,
+    precision: str = "fp32",
+    max_disp: float | None = None,
+    sgbm_range: str = "fixed",
+    onnx: str | Path | None = None,
+) -> Any:
+    """A matcher with ``predict(left, right) -> StereoPrediction``, for any name las2 knows.
+
+    Args:
+        name: a LAS2 model (``las2-s`` … ``las2-h``; None: the ``weights`` checkpoint's variant or the shipped
+            model), ``sgbm``, the path of an ``.onnx`` graph, or a built ``torch.nn.Module``.
+        weights: ``"default"``, ``"random"``/``"none"``/None, a checkpoint path or an ``hf:`` spec (see
+            :class:`las2.StereoMatcher`); classical matchers and ONNX graphs take none.
+        device, threads, iters, optimize, precision: as for :class:`las2.StereoMatcher` (ONNX graphs take only
+            ``threads``; ``precision`` must stay ``fp32`` for them).
+        max_disp: the classical matcher's search range (px); the networks' range is fixed (192 px).
+        sgbm_range: ``"fixed"`` (0..max_disp) or ``"gt"`` (each image's ground-truth range: an evaluation
+            oracle returned as is, see :func:`build_classical`).
+        onnx: an ONNX graph to run instead of ``name`` (``las2 eval/predict --onnx``).
+    Returns:
+        :class:`las2.StereoMatcher` (LAS2 models and SGBM), :class:`las2.deploy.onnx.OnnxMatcher`, or for
+        ``sgbm_range="gt"`` :class:`las2.classical.GroundTruthRangeSGBM`.
+    """
+    from las2.models.select import weights_spec
+
+    weights = weights_spec(weights)
+    if onnx is None and is_onnx(name):
+        name, onnx = None, name
+    if sgbm_range != "fixed" and not is_classical(name if onnx is None else None):
+        raise InputError(f"sgbm_range {sgbm_range!r} applies to the sgbm matcher only")
+    if onnx is not None:
+        from las2.deploy.onnx import OnnxMatcher
+
+        if precision != "fp32":
+            raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
+        if name is not None or weights not in ("default", None):
+            raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
+        return OnnxMatcher(onnx, threads=threads)
+    from las2.api import StereoMatcher
+
+    if is_classical(name):
+        check_no_weights(name, weights)
+        matcher = build_classical(name, threads=threads, max_disp=max_disp, sgbm_range=sgbm_range)
+        return matcher if sgbm_range == "gt" else StereoMatcher(matcher, weights=None, device="cpu")
+
+    return StereoMatcher(
+        name,
+        weights=weights,
+        device=device,
+        iters=iters,
+        threads=threads,
+        optimize=optimize,
+        precision=precision,
+    )
