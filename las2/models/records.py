@@ -90,13 +90,16 @@ def all_records() -> list[ModelRecord]:
 
 
 def record_of(model: Any) -> ModelRecord | None:
-    """The record whose ``model_class`` built ``model`` (exact type first, then subclasses), or None."""
-    for record in _RECORDS.values():
-        if record.model_class is not None and type(model) is record.model_class:
-            return record
-    for record in _RECORDS.values():
-        if record.model_class is not None and isinstance(model, record.model_class):
-            return record
+    """The record that built ``model``: its class is the record's ``model_class`` and, where the record has a
+    config, ``model.config`` equals it (S, M and L share one class). None when no record fits."""
+    config = getattr(model, "config", None)
+    for exact in (True, False):
+        for record in _RECORDS.values():
+            cls = record.model_class
+            if cls is None or not (type(model) is cls if exact else isinstance(model, cls)):
+                continue
+            if record.config is None or record.config == config:
+                return record
     return None
 
 

@@ -88,7 +88,8 @@ def _reaches(edges: dict[str, set[str]], start: str, goal: str) -> bool:
 
 def test_no_import_circle_among_models_and_no_low_module_imports_up():
     edges = _import_edges()
-    low = [m for m in edges if m.split(".")[1] in ("models", "deploy", "data", "eval", "padding", "prediction")]
+    layers = ("models", "deploy", "data", "eval", "padding", "prediction")
+    low = [m for m in edges if m.count(".") and m.split(".")[1] in layers]
     circles = sorted(m for m in low if _reaches(edges, m, m))
     assert circles == []
     up = sorted(
