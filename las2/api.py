@@ -97,7 +97,7 @@ class StereoMatcher:
             check_no_weights(name, weights)
             self.backend = build_classical(name, threads=threads) if isinstance(model, str) else model
             self.model_name = getattr(self.backend, "model_name", name)
-            self.weights_description = "none (classical OpenCV StereoSGBM)"
+            self.weights_description = f"none (classical OpenCV StereoSGBM: {self.backend!r})"
         else:
             from las2.models.registry import create_model
             from las2.models.select import choose_model
