@@ -31,7 +31,7 @@ def size_multiple(name: Any) -> int:
 
 def check_no_weights(name: str, weights: Any) -> None:
     """Refuse weights for a classical matcher (``"default"`` and random are accepted: there is nothing to load)."""
-    from las2.models.select import weights_spec
+    from las2.weights_spec import weights_spec
 
     if is_classical(name) and weights_spec(weights) not in (None, "default"):
         raise InputError(f"{name} is a classical matcher without weights; drop the weights ({weights})")

@@ -51,7 +51,7 @@ def build_matcher(
         :class:`las2.StereoMatcher` (LAS2 models and SGBM), :class:`las2.deploy.onnx.OnnxMatcher`, or for
         ``sgbm_range="gt"`` :class:`las2.classical.GroundTruthRangeSGBM`.
     """
-    from las2.models.select import weights_spec
+    from las2.weights_spec import weights_spec
 
     weights = weights_spec(weights)
     if onnx is None and is_onnx(name):

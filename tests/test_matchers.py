@@ -11,8 +11,8 @@ from las2.classical import GroundTruthRangeSGBM, is_classical, size_multiple
 from las2.devices import resolve_device, resolve_torch_device
 from las2.errors import InputError
 from las2.matchers import build_matcher
-from las2.models.select import weights_spec
 from las2.padding import InputPadder
+from las2.weights_spec import weights_spec
 
 
 def test_build_matcher_serves_las2_models_with_the_api_options():

@@ -61,7 +61,7 @@ def check_model_options(args: argparse.Namespace) -> None:
     check_number(getattr(args, "threads", None), "--threads", ge=1, le=MAX_THREADS)
     check_number(getattr(args, "iters", None), "--iters", ge=1, le=MAX_ITERS)
     from las2.classical import is_classical
-    from las2.models.select import weights_spec
+    from las2.weights_spec import weights_spec
 
     model, weights = getattr(args, "model", None), getattr(args, "weights", None)
     if is_classical(model) and weights_spec(weights) not in ("default", None):
@@ -146,7 +146,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
 
 def weights_argument(text: str | None) -> str | None:
     """The --weights option as the API takes it ('random'/'none' → None; :func:`las2.models.select.weights_spec`)."""
-    from las2.models.select import weights_spec
+    from las2.weights_spec import weights_spec
 
     return weights_spec(text)
 

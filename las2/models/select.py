@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from las2.errors import CheckpointError, InputError
+from las2.weights_spec import weights_spec
 
 
 @dataclass
@@ -35,9 +36,9 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
         model: a registry name, or None to take the variant from the checkpoint (or, without a checkpoint, the
             model whose trained weights ship with las2, see :func:`las2.models.pretrained.default_model`).
         weights: ``"default"`` (the shipped weights of that model, random with a warning when none ship);
-            None, ``"random"`` or ``"none"`` (random initialisation, see :func:`weights_spec`); a checkpoint path
-            or an ``hf:`` spec (downloaded once; for ``hf:official/<variant>`` the variant is known, and checked,
-            before downloading).
+            None, ``"random"`` or ``"none"`` (random initialisation, :func:`las2.weights_spec.weights_spec`);
+            a checkpoint path or an ``hf:`` spec (downloaded once; for ``hf:official/<variant>`` the variant is
+            known, and checked, before downloading).
     Raises:
         CheckpointError: ``model`` names another variant than the checkpoint holds, or the checkpoint is not a
             LAS2 variant and no model was named.
@@ -73,14 +74,6 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
         )
     how = "" if model is not None else ", variant read from the checkpoint"
     return ModelChoice(name, state, f"{spec} ({name}{how})")
-
-
-def weights_spec(weights: str | Path | None) -> str | Path | None:
-    """A weights argument as the API takes it: ``"random"`` / ``"none"`` / None → None (random initialisation);
-    anything else (``"default"``, a path, an ``hf:`` spec) unchanged. The one reading of those words."""
-    if weights is None or (isinstance(weights, str) and weights.strip().lower() in ("random", "none")):
-        return None
-    return weights
 
 
 _HINT = "leave the model out to use the checkpoint's variant"
