@@ -57,7 +57,7 @@ def build_matcher(
     if onnx is None and is_onnx(name):
         name, onnx = None, name
     if sgbm_range != "fixed" and not is_classical(name if onnx is None else None):
-        raise InputError(f"sgbm_range {sgbm_range!r} applies to the sgbm matcher only")
+        raise InputError(f"sgbm_range {sgbm_range!r} (--sgbm-range {sgbm_range}) applies to --model sgbm only")
     if onnx is not None:
         from las2.deploy.onnx import OnnxMatcher
 

@@ -33,7 +33,7 @@ def test_build_matcher_serves_sgbm():
     assert isinstance(build_matcher("sgbm", sgbm_range="gt"), GroundTruthRangeSGBM)
     with pytest.raises(InputError, match="without weights"):
         build_matcher("sgbm", weights="LAS2_S.pth")
-    with pytest.raises(InputError, match="sgbm matcher only"):
+    with pytest.raises(InputError, match="applies to --model sgbm only"):
         build_matcher("las2-s", weights=None, sgbm_range="gt")
 
 
