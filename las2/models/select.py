@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from las2.errors import CheckpointError, InputError
+from las2.weights_spec import weights_spec
 
 
 @dataclass
@@ -34,9 +35,10 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     Args:
         model: a registry name, or None to take the variant from the checkpoint (or, without a checkpoint, the
             model whose trained weights ship with las2, see :func:`las2.models.pretrained.default_model`).
-        weights: ``"default"`` (the shipped weights of that model, random with a warning when none ship), None
-            (random initialisation), a checkpoint path or an ``hf:`` spec (downloaded once; for
-            ``hf:official/<variant>`` the variant is known, and checked, before downloading).
+        weights: ``"default"`` (the shipped weights of that model, random with a warning when none ship);
+            None, ``"random"`` or ``"none"`` (random initialisation, :func:`las2.weights_spec.weights_spec`);
+            a checkpoint path or an ``hf:`` spec (downloaded once; for ``hf:official/<variant>`` the variant is
+            known, and checked, before downloading).
     Raises:
         CheckpointError: ``model`` names another variant than the checkpoint holds, or the checkpoint is not a
             LAS2 variant and no model was named.
@@ -44,6 +46,7 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     from las2.models.pretrained import default_model
     from las2.models.registry import canonical_name, list_models
 
+    weights = weights_spec(weights)
     name = canonical_name(model) if model is not None else None
     if name is not None and name not in list_models():
         raise InputError(f"unknown model {model!r}; choose one of: {', '.join(list_models())}")
