@@ -53,7 +53,7 @@ def make_folders(left: Path, right: Path, folder: Path, pairs: int) -> tuple[Pat
 
 def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
     from las2.commands.predict import write_outputs
-    from las2.imageio import check_pair, to_rgb
+    from las2.image_input import check_pair, to_rgb
 
     for left_path in sorted(left_dir.iterdir()):
         left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_dir / left_path.name)
@@ -64,7 +64,7 @@ def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
 
 def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
     from las2.commands.predict import write_outputs
-    from las2.imageio import check_pair, to_rgb
+    from las2.image_input import check_pair, to_rgb
     from las2.pipeline import run_pipeline
 
     def read(left_path: Path):
@@ -122,7 +122,7 @@ def memory(args: argparse.Namespace, matcher, left: Path, right: Path) -> dict:
 
 
 def _rgb(path: Path):
-    from las2.imageio import to_rgb
+    from las2.image_input import to_rgb
 
     return to_rgb(path)
 
