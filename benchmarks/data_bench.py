@@ -40,6 +40,13 @@ def _train_step_seconds(batch: int, height: int, width: int) -> float | None:
     return min(times)
 
 
+def _crop_384x768(sample: dict, rng) -> dict:
+    """The training crop, as the trainer's per-sample transform."""
+    from las2.data.augmentation import random_crop
+
+    return random_crop(sample, (384, 768), rng)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--index-files", type=int, default=100_000)
@@ -50,11 +57,10 @@ def main() -> None:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args()
 
-    from las2.data.augmentation import StereoAugmentation
-    from las2.data.benchmark import bench_index, bench_loader, bench_synthetic
-    from las2.data.datasets import build_dataset
-    from las2.data.fabricate import write_fake_dataset
+    from las2.data.readers import build_dataset, write_fake_dataset
+    from las2.data.speed import bench_index, bench_loader, bench_synthetic
     from las2.data.synthetic import SyntheticStereoDataset
+    from las2.train.batches import KeyedDataset
 
     res: dict = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}}
     if args.index_files:
@@ -67,7 +73,7 @@ def main() -> None:
         res["loader_synthetic_384x768"] = bench_loader(syn, (0, 1, 2), args.loader, args.batch_size)
         with tempfile.TemporaryDirectory() as td:
             write_fake_dataset("sceneflow", td, n, 540, 960, seed=0)
-            files = build_dataset("sceneflow", td, index_cache=False, transform=StereoAugmentation((384, 768)))
+            files = KeyedDataset(build_dataset("sceneflow", td, index_cache=False), _crop_384x768, seed=0)
             res["loader_sceneflow_files_540x960_crop384x768"] = bench_loader(files, (0, 1, 2), args.loader,
                                                                               args.batch_size)  # fmt: skip
     if args.train_step:

@@ -72,9 +72,9 @@ def _data_seconds(preset: str, batches: int) -> dict[str, object]:
     import numpy as np
 
     from las2.data.collate import collate_stereo
+    from las2.train.batches import KeyedDataset
     from las2.train.config import load_config
-    from las2.train.data import KeyedDataset
-    from las2.train.datasets import build_train_set, stage_transform
+    from las2.train.dataset_specs import build_train_set, stage_transform
 
     cfg = load_config(preset)
     keyed = KeyedDataset(build_train_set(cfg), stage_transform(cfg), cfg.seed)

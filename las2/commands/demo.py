@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from las2.api import StereoMatcher
     from las2.commands.common import check_model_options, prepare_output_dir, weights_argument
     from las2.commands.predict import write_outputs
-    from las2.eval.benchmarks import skimage_motorcycle_sample
+    from las2.eval.benchmark_sets import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
 
     check_model_options(args)

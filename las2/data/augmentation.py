@@ -1,10 +1,12 @@
 """Training augmentation for stereo samples: random rescaling, vertical flip, random crop (with padding) and
 photometric perturbations.
 
-All functions take a sample dict (see :mod:`las2.data`) and a ``numpy.random.Generator``; datasets seed that
-generator per sample (``(seed, epoch, index)``), so augmentation is reproducible whatever the number of
-loader workers. Geometry is changed by :func:`random_scale` (both views resized by the same factors, disparity
-multiplied by the horizontal factor), :func:`random_vflip` (both views flipped upside down, which keeps a
+All functions take a sample dict (see :mod:`las2.data`) and a ``numpy.random.Generator``; the trainer seeds that
+generator per sample (``(seed, epoch, index)``, :class:`las2.train.batches.KeyedDataset`), so augmentation is
+reproducible whatever the number of loader workers; :class:`las2.train.dataset_specs.StageTransform` chains them.
+
+Geometry is changed by :func:`random_scale` (both views resized by the same factors, disparity multiplied by
+the horizontal factor), :func:`random_vflip` (both views flipped upside down, which keeps a
 rectified pair rectified) and :func:`random_crop` (the same window of images and every ground-truth map);
 photometric functions change only ``left`` and ``right``.
 
@@ -23,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PhotometricConfig", "random_crop", "random_scale", "random_vflip", "photometric", "StereoAugmentation"]
+__all__ = ["PhotometricConfig", "random_crop", "random_scale", "random_vflip", "photometric"]
 
 _GT_KEYS = ("disparity", "valid", "nonocc", "disparity_right")
 
@@ -252,29 +254,3 @@ def photometric(
 
 def _summary(prm: dict[str, Any]) -> dict[str, float]:
     return {k: float(v) for k, v in prm.items() if k != "order"}
-
-
-class StereoAugmentation:
-    """Crop (optional) then photometric perturbation (optional), as a ``transform(sample, rng)`` callable.
-
-    Args:
-        crop_size: ``(height, width)`` of the random crop, e.g. ``(384, 768)``; None keeps the full image.
-        photometric: a :class:`PhotometricConfig` (stage 2), or None for no photometric change (stage 1 crop
-            only).
-    """
-
-    def __init__(
-        self, crop_size: tuple[int, int] | None = (384, 768), photometric: PhotometricConfig | None = None
-    ) -> None:
-        self.crop_size = tuple(crop_size) if crop_size is not None else None
-        self.photometric_config = photometric
-
-    def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-        if self.crop_size is not None:
-            sample = random_crop(sample, self.crop_size, rng)
-        if self.photometric_config is not None:
-            sample = photometric(sample, rng, self.photometric_config)
-        return sample
-
-    def __repr__(self) -> str:
-        return f"StereoAugmentation(crop_size={self.crop_size}, photometric={self.photometric_config})"

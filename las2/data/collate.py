@@ -17,7 +17,7 @@ def collate_stereo(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
     Args:
         samples: sample dicts of equal image size (crop first, e.g. with
-            :class:`las2.data.augmentation.StereoAugmentation`).
+            :func:`las2.data.augmentation.random_crop`).
 
     Returns:
         dict with ``left``, ``right``: float32 B×3×H×W in 0..255; ``disparity``: float32 B×1×H×W in px, or None

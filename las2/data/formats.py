@@ -4,24 +4,9 @@ Every reader raises :class:`las2.errors.DatasetError` naming the file when it is
 the expected format. Disparity readers return ``(disparity, valid)``: ``disparity`` is float32 H×W in pixels of
 the left view with 0 where there is no ground truth, ``valid`` is bool H×W.
 
-Encodings (see ``shared/docs/datasets.md`` for sources), all selectable by name through
-:func:`read_disparity` / :func:`write_disparity`:
-
-===================== =====================================================================================
-``pfm``               float32 PFM, non-finite = invalid (SceneFlow, ETH3D, Middlebury)
-``npy``               float32 ``.npy`` disparity in px, non-finite or <= 0 = invalid (user data)
-``kitti``             uint16 PNG, d = v / 256, v = 0 invalid (KITTI 2012/2015, DrivingStereo half-res)
-``drivingstereo-full`` uint16 PNG, d = v / 128, v = 0 invalid (DrivingStereo full-res / weather)
-``instereo2k``        uint16 PNG, d = v / 100, v = 0 invalid
-``crestereo``         uint16 PNG, d = v / 32, v = 0 invalid
-``fsd``               RGB8 PNG, d = (R·255² + G·255 + B) / 1000 (FoundationStereo FSD), 0 = invalid
-``fallingthings``     uint16 PNG depth in 0.1 mm, d = fx·B / (v·1e-4 m); needs ``fx``; ``baseline`` 0.06 m
-``vkitti2``           uint16 PNG depth in cm, d = fx·B / (v / 100); v = 0 or 65535 (sky) invalid
-``tartanair``         float ``.npy`` depth in metres, d = fx·B / depth
-``dynamic-replica``   uint16 PNG holding float16 depth bits, d = fx·B / depth; depth < 1e-5 invalid;
-                      needs ``fx_baseline`` (focal px × baseline, same unit as depth)
-``uasol``             uint16 PNG depth in mm, d = fx·B / (v / 1000), v = 0 invalid; needs ``fx``, ``baseline`` (m)
-===================== =====================================================================================
+Generic disparity encodings (:class:`Encoding`, used through :func:`read_encoded` / :func:`write_encoded`): ``pfm``
+(:data:`PFM_DISPARITY`), ``npy`` (:data:`NPY_DISPARITY`) and uint16 PNG with a scale (:func:`scaled_uint16`). Each
+dataset's own encoding lives in its reader module; :data:`las2.data.readers.DISPARITY_ENCODINGS` names them all.
 """
 
 from __future__ import annotations
@@ -31,7 +16,7 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,7 +25,6 @@ from las2.errors import DatasetError
 PathLike = str | os.PathLike
 
 __all__ = [
-    "DISPARITY_ENCODINGS",
     "read_image",
     "write_image",
     "read_pfm",
@@ -50,8 +34,12 @@ __all__ = [
     "read_calib",
     "write_calib",
     "read_kitti_calib",
-    "read_disparity",
-    "write_disparity",
+    "Encoding",
+    "read_encoded",
+    "write_encoded",
+    "scaled_uint16",
+    "PFM_DISPARITY",
+    "NPY_DISPARITY",
     "read_mask_png",
     "read_npy",
     "read_json",
@@ -356,18 +344,56 @@ def disparity_to_depth(disparity: np.ndarray, fx_baseline: float, valid: np.ndar
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Disparity encodings
+# Disparity encodings (the generic ones; each dataset's own lives in its reader module)
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _valid_or_positive(disp: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+class Encoding(NamedTuple):
+    """A disparity file encoding: ``read(path, **params) -> (disparity px, valid)`` and
+    ``write(path, disparity, valid, **params) -> None``. Use it through :func:`read_encoded` / :func:`write_encoded`."""
+
+    read: Callable[..., tuple[np.ndarray, np.ndarray]]
+    write: Callable[..., None]
+
+
+def read_encoded(path: PathLike, encoding: Encoding, **params: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Read ground truth stored with ``encoding`` and decode it to disparity in pixels.
+
+    Returns:
+        ``(disparity float32 H×W px, 0 where invalid; valid bool H×W)``, both C-contiguous.
+    """
+    disp, valid = encoding.read(path, **params)
+    disp = np.ascontiguousarray(disp, dtype=np.float32)
+    valid = np.ascontiguousarray(valid, dtype=bool)
+    disp[~valid] = 0.0
+    return disp, valid
+
+
+def write_encoded(
+    path: PathLike, disparity: np.ndarray, encoding: Encoding, valid: np.ndarray | None = None, **params: Any
+) -> None:
+    """Encode a float disparity map (px) with ``encoding`` and write it; pixels where ``valid`` is False (or the
+    disparity is not finite or <= 0 for the integer encodings) get the encoding's invalid marker."""
+    encoding.write(path, np.asarray(disparity, dtype=np.float32), valid, **params)
+
+
+def valid_or_positive(disp: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    """Pixels an encoder may write: finite, > 0, and inside ``valid`` when given."""
     ok = np.isfinite(disp) & (disp > 0)
     return ok if valid is None else ok & np.asarray(valid, dtype=bool)
 
 
-def _check_single(arr: np.ndarray, path: PathLike, what: str) -> None:
+def check_single_channel(arr: np.ndarray, path: PathLike, what: str) -> None:
+    """Raise :class:`DatasetError` naming ``path`` unless ``arr`` is H×W."""
     if arr.ndim != 2:
         raise DatasetError(f"{what} must be single-channel H×W, got shape {arr.shape}: {path}")
+
+
+def need_param(kw: dict[str, Any], key: str, encoding: str) -> float:
+    """``kw[key]`` as a float; ValueError naming the encoding when it is missing."""
+    if kw.get(key) is None:
+        raise ValueError(f"encoding {encoding!r} needs {key}=")
+    return float(kw[key])
 
 
 def _read_pfm_disp(path: PathLike, **_: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -388,7 +414,7 @@ def _write_pfm_disp(path: PathLike, disp: np.ndarray, valid: np.ndarray | None, 
 
 def _read_npy_disp(path: PathLike, **_: Any) -> tuple[np.ndarray, np.ndarray]:
     arr = read_npy(path)
-    _check_single(arr, path, "disparity")
+    check_single_channel(arr, path, "disparity")
     valid = np.isfinite(arr) & (arr > 0)
     return np.where(valid, arr, 0).astype(np.float32), valid
 
@@ -413,7 +439,9 @@ def read_npy(path: PathLike) -> np.ndarray:
     return np.asarray(arr, dtype=np.float32)
 
 
-def _scaled_uint16(scale: float) -> tuple[Callable, Callable]:
+def scaled_uint16(scale: float) -> Encoding:
+    """The uint16 PNG encoding d = v / ``scale``, v = 0 invalid (values above 65535 are written as invalid)."""
+
     def read(path: PathLike, **_: Any) -> tuple[np.ndarray, np.ndarray]:
         raw = read_png_uint16(path)
         valid = raw > 0
@@ -421,187 +449,17 @@ def _scaled_uint16(scale: float) -> tuple[Callable, Callable]:
 
     def write(path: PathLike, disp: np.ndarray, valid: np.ndarray | None, **_: Any) -> None:
         d = np.asarray(disp, dtype=np.float64)
-        ok = _valid_or_positive(d, valid)
+        ok = valid_or_positive(d, valid)
         v = np.round(np.where(ok, d, 0) * scale)
         ok &= v <= 65535  # not representable: written as invalid (0)
         raw = np.zeros(d.shape, dtype=np.uint16)
         raw[ok] = np.maximum(v[ok], 1).astype(np.uint16)
         write_png_uint16(path, raw)
 
-    return read, write
+    return Encoding(read, write)
 
 
-_KITTI_R, _KITTI_W = _scaled_uint16(256.0)
-_DS_FULL_R, _DS_FULL_W = _scaled_uint16(128.0)
-_IS2K_R, _IS2K_W = _scaled_uint16(100.0)
-_CRE_R, _CRE_W = _scaled_uint16(32.0)
-
-
-def _read_fsd(path: PathLike, **_: Any) -> tuple[np.ndarray, np.ndarray]:
-    img = _open_pil(path)
-    if img.mode not in ("RGB", "RGBA"):
-        raise DatasetError(f"FSD disparity must be an 8-bit RGB PNG, got mode {img.mode!r}: {path}")
-    rgb = np.asarray(img)[:, :, :3].astype(np.int64)
-    v = rgb[:, :, 0] * 65025 + rgb[:, :, 1] * 255 + rgb[:, :, 2]
-    disp = (v / 1000.0).astype(np.float32)
-    return disp, disp > 0
-
-
-def _write_fsd(path: PathLike, disp: np.ndarray, valid: np.ndarray | None, **_: Any) -> None:
-    from PIL import Image
-
-    d = np.asarray(disp, dtype=np.float64)
-    ok = _valid_or_positive(d, valid)
-    v = np.zeros(d.shape, dtype=np.int64)
-    v[ok] = np.clip(np.round(d[ok] * 1000.0), 1, 255 * 65025 + 254 * 255 + 254)
-    rgb = np.stack([v // 65025, (v % 65025) // 255, v % 255], axis=-1).astype(np.uint8)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(rgb).save(p)
-
-
-def _need(kw: dict[str, Any], key: str, encoding: str) -> float:
-    if kw.get(key) is None:
-        raise ValueError(f"encoding {encoding!r} needs {key}=")
-    return float(kw[key])
-
-
-def _read_fallingthings(path: PathLike, fx: float | None = None, baseline: float = 0.06, **kw):
-    fx = _need({"fx": fx}, "fx", "fallingthings")
-    raw = read_png_uint16(path).astype(np.float32)
-    return depth_to_disparity(raw * np.float32(1e-4), fx * baseline)
-
-
-def _write_fallingthings(path, disp, valid, fx: float | None = None, baseline: float = 0.06, **_):
-    fx = _need({"fx": fx}, "fx", "fallingthings")
-    depth = disparity_to_depth(disp, fx * baseline, _valid_or_positive(np.asarray(disp), valid))
-    v = np.round(np.where(np.isfinite(depth), depth, 0) / 1e-4)
-    ok = np.isfinite(depth) & (v <= 65535)  # deeper than 6.5535 m: written as invalid (0)
-    raw = np.zeros(depth.shape, dtype=np.uint16)
-    raw[ok] = np.maximum(v[ok], 1).astype(np.uint16)
-    write_png_uint16(path, raw)
-
-
-def _read_vkitti2(path: PathLike, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "vkitti2")
-    baseline = _need({"baseline": baseline}, "baseline", "vkitti2")
-    raw = read_png_uint16(path)
-    depth = raw.astype(np.float32) / np.float32(100.0)
-    depth[raw >= 65535] = np.inf  # far plane (sky): no usable disparity
-    return depth_to_disparity(depth, fx * baseline)
-
-
-def _write_vkitti2(path, disp, valid, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "vkitti2")
-    baseline = _need({"baseline": baseline}, "baseline", "vkitti2")
-    depth = disparity_to_depth(disp, fx * baseline, _valid_or_positive(np.asarray(disp), valid))
-    raw = np.full(depth.shape, 65535, dtype=np.uint16)
-    ok = np.isfinite(depth)
-    raw[ok] = np.clip(np.round(depth[ok] * 100.0), 1, 65534).astype(np.uint16)
-    write_png_uint16(path, raw)
-
-
-def _read_tartanair(path: PathLike, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "tartanair")
-    baseline = _need({"baseline": baseline}, "baseline", "tartanair")
-    depth = read_npy(path)
-    _check_single(depth, path, "TartanAir depth")
-    return depth_to_disparity(depth, fx * baseline)
-
-
-def _write_tartanair(path, disp, valid, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "tartanair")
-    baseline = _need({"baseline": baseline}, "baseline", "tartanair")
-    depth = disparity_to_depth(disp, fx * baseline, _valid_or_positive(np.asarray(disp), valid))
-    depth[~np.isfinite(depth)] = 1e4  # TartanAir stores sky as a very large finite depth
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    np.save(path, depth.astype(np.float32))
-
-
-def _read_dynamic_replica(path: PathLike, fx_baseline: float | None = None, **_):
-    fxb = _need({"fx_baseline": fx_baseline}, "fx_baseline", "dynamic-replica")
-    raw = read_png_uint16(path)
-    depth = raw.view(np.float16).astype(np.float32)
-    return depth_to_disparity(depth, fxb, min_depth=1e-5)
-
-
-def _write_dynamic_replica(path, disp, valid, fx_baseline: float | None = None, **_):
-    fxb = _need({"fx_baseline": fx_baseline}, "fx_baseline", "dynamic-replica")
-    depth = disparity_to_depth(disp, fxb, _valid_or_positive(np.asarray(disp), valid))
-    depth[~np.isfinite(depth)] = 0.0
-    write_png_uint16(path, depth.astype(np.float16).view(np.uint16))
-
-
-def _read_uasol(path: PathLike, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "uasol")
-    baseline = _need({"baseline": baseline}, "baseline", "uasol")
-    raw = read_png_uint16(path)
-    return depth_to_disparity(raw.astype(np.float32) / np.float32(1000.0), fx * baseline)
-
-
-def _write_uasol(path, disp, valid, fx: float | None = None, baseline: float | None = None, **_):
-    fx = _need({"fx": fx}, "fx", "uasol")
-    baseline = _need({"baseline": baseline}, "baseline", "uasol")
-    depth = disparity_to_depth(disp, fx * baseline, _valid_or_positive(np.asarray(disp), valid))
-    v = np.round(np.where(np.isfinite(depth), depth, 0) * 1000.0)
-    ok = np.isfinite(depth) & (v <= 65535)
-    raw = np.zeros(depth.shape, dtype=np.uint16)
-    raw[ok] = np.maximum(v[ok], 1).astype(np.uint16)
-    write_png_uint16(path, raw)
-
-
-#: name → (reader, writer). Reader: ``(path, **params) -> (disp, valid)``;
-#: writer: ``(path, disp, valid, **params) -> None``.
-DISPARITY_ENCODINGS: dict[str, tuple[Callable[..., tuple[np.ndarray, np.ndarray]], Callable[..., None]]] = {
-    "pfm": (_read_pfm_disp, _write_pfm_disp),
-    "npy": (_read_npy_disp, _write_npy_disp),
-    "kitti": (_KITTI_R, _KITTI_W),
-    "drivingstereo-half": (_KITTI_R, _KITTI_W),
-    "drivingstereo-full": (_DS_FULL_R, _DS_FULL_W),
-    "instereo2k": (_IS2K_R, _IS2K_W),
-    "crestereo": (_CRE_R, _CRE_W),
-    "fsd": (_read_fsd, _write_fsd),
-    "fallingthings": (_read_fallingthings, _write_fallingthings),
-    "vkitti2": (_read_vkitti2, _write_vkitti2),
-    "tartanair": (_read_tartanair, _write_tartanair),
-    "dynamic-replica": (_read_dynamic_replica, _write_dynamic_replica),
-    "uasol": (_read_uasol, _write_uasol),
-}
-
-
-def read_disparity(path: PathLike, encoding: str, **params: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Read ground truth in one of :data:`DISPARITY_ENCODINGS` and decode it to disparity in pixels.
-
-    Args:
-        path: the GT file.
-        encoding: encoding name (see the module docstring).
-        **params: camera values for depth encodings: ``fx`` (px) and ``baseline`` (m) for ``fallingthings``,
-            ``vkitti2``, ``tartanair``, ``uasol``; ``fx_baseline`` for ``dynamic-replica``.
-
-    Returns:
-        ``(disparity float32 H×W px, 0 where invalid; valid bool H×W)``.
-    """
-    try:
-        reader = DISPARITY_ENCODINGS[encoding][0]
-    except KeyError:
-        raise ValueError(f"unknown disparity encoding {encoding!r}; known: {sorted(DISPARITY_ENCODINGS)}") from None
-    disp, valid = reader(path, **params)
-    disp = np.ascontiguousarray(disp, dtype=np.float32)
-    valid = np.ascontiguousarray(valid, dtype=bool)
-    disp[~valid] = 0.0
-    return disp, valid
-
-
-def write_disparity(
-    path: PathLike, disparity: np.ndarray, encoding: str, valid: np.ndarray | None = None, **params: Any
-) -> None:
-    """Encode a float disparity map (px) in one of :data:`DISPARITY_ENCODINGS` and write it.
-
-    Pixels where ``valid`` is False (or the disparity is not finite or <= 0 for the integer encodings) are
-    written as the encoding's invalid marker. Depth encodings take the same camera ``params`` as the reader.
-    """
-    try:
-        writer = DISPARITY_ENCODINGS[encoding][1]
-    except KeyError:
-        raise ValueError(f"unknown disparity encoding {encoding!r}; known: {sorted(DISPARITY_ENCODINGS)}") from None
-    writer(path, np.asarray(disparity, dtype=np.float32), valid, **params)
+#: ``pfm``: float32 PFM, non-finite = invalid.
+PFM_DISPARITY = Encoding(_read_pfm_disp, _write_pfm_disp)
+#: ``npy``: float32 ``.npy`` disparity in px, non-finite or <= 0 = invalid.
+NPY_DISPARITY = Encoding(_read_npy_disp, _write_npy_disp)

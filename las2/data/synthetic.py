@@ -656,15 +656,14 @@ def render_pair(
 class SyntheticStereoDataset:
     """Map-style dataset of procedural pairs (usable with ``torch.utils.data.DataLoader``).
 
-    Sample ``i`` is ``render_pair(sample_seed(seed, i), height, width, **render_kwargs)``, then ``transform``
-    (e.g. :class:`las2.data.augmentation.StereoAugmentation`) is applied with a generator seeded by
-    ``(seed, epoch, i)``, so every sample is reproducible whatever the number of workers.
+    Sample ``i`` is ``render_pair(sample_seed(seed, i), height, width, **render_kwargs)``: every sample is
+    reproducible whatever the number of workers. (Training augmentation is applied on top, by
+    :class:`las2.train.batches.KeyedDataset`.)
 
     Args:
         num_samples: dataset length.
         height, width: render size in pixels.
         seed: dataset seed.
-        transform: optional ``transform(sample, rng) -> sample``.
         **render_kwargs: forwarded to :func:`render_pair` (``max_disparity``, ``textures``, ...).
     """
 
@@ -676,20 +675,13 @@ class SyntheticStereoDataset:
         height: int = 384,
         width: int = 768,
         seed: int = 0,
-        transform: Any = None,
         **render_kwargs: Any,
     ) -> None:
         if num_samples < 1:
             raise ValueError("num_samples must be >= 1")
         self.num_samples = int(num_samples)
         self.height, self.width, self.seed = int(height), int(width), int(seed)
-        self.transform = transform
         self.render_kwargs = render_kwargs
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        """Change the augmentation stream (the rendered scenes stay the same)."""
-        self.epoch = int(epoch)
 
     def __len__(self) -> int:
         return self.num_samples
@@ -700,7 +692,4 @@ class SyntheticStereoDataset:
         index %= self.num_samples
         sample = render_pair(sample_seed(self.seed, index), self.height, self.width, **self.render_kwargs)
         sample["meta"]["index"] = index
-        if self.transform is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, index, 0xA06])
-            sample = self.transform(sample, rng)
         return sample

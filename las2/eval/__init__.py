@@ -5,7 +5,7 @@
 - :mod:`las2.eval.runner`: ``evaluate(matcher, dataset, protocol)`` for any object with ``predict(left, right)``.
 - :mod:`las2.eval.sparsification`: sparsification / oracle / random curves of a confidence map and their AUC.
 - :mod:`las2.eval.confidence`: the per-image and mean confidence figures of ``las2 eval --confidence``.
-- :mod:`las2.eval.benchmarks`: ``load_benchmark(name, root)`` over :mod:`las2.data.datasets`.
+- :mod:`las2.eval.benchmark_sets`: ``load_benchmark(name, root)`` over :mod:`las2.data.readers`.
 - :mod:`las2.eval.matchers`: ``is_sgbm(name)`` (does a model name mean the SGBM baseline).
 - :mod:`las2.eval.outputs`, :mod:`las2.eval.visualize`: JSON / markdown / CSV, disparity and error images.
 - :mod:`las2.eval.latency`: ``measure_latency(...)``, the protocol behind ``las2 bench``.

@@ -12,7 +12,7 @@ Common recipe: AdamW, one-cycle schedule with peak LR 2e-4, total batch 128, 384
 Modules: :mod:`~las2.train.interface` (the model contract), :mod:`~las2.train.losses`,
 :mod:`~las2.train.masks` (pseudo-label masks), :mod:`~las2.train.pseudo_label`, :mod:`~las2.train.config`,
 :mod:`~las2.train.trainer` (the loop: DDP, AMP, accumulation, signals), :mod:`~las2.train.checkpoint`,
-:mod:`~las2.train.data` / :mod:`~las2.train.datasets` (resumable data stream, dataset specs),
+:mod:`~las2.train.batches` / :mod:`~las2.train.dataset_specs` (resumable data stream, dataset specs),
 :mod:`~las2.train.teacher`, :mod:`~las2.train.schedule`, :mod:`~las2.train.monitor`,
 :mod:`~las2.train.tiny_model` (a small second architecture used to show the recipe is model-agnostic).
 

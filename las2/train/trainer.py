@@ -42,9 +42,9 @@ from las2.deploy.runtime import amp_dtype
 from las2.errors import CheckpointError, InputError
 from las2.train import checkpoint as ckpt_io
 from las2.train import distributed as dist_util
+from las2.train.batches import BatchStream, KeyedDataset
 from las2.train.build import build_model, set_frozen
 from las2.train.config import TrainConfig, dump_config
-from las2.train.data import BatchStream, KeyedDataset
 from las2.train.interface import ModelOutput, run_model
 from las2.train.losses import disparity_loss, endpoint_error, feature_alignment_loss, supervision_mask
 from las2.train.monitor import Monitor
@@ -159,10 +159,10 @@ class Trainer:
         self.accumulation = cfg.accumulation(info.world_size)
         train_set = self._train_set
         if train_set is None:
-            from las2.train.datasets import build_train_set
+            from las2.train.dataset_specs import build_train_set
 
             train_set = build_train_set(cfg)
-        from las2.train.datasets import stage_transform
+        from las2.train.dataset_specs import stage_transform
 
         keyed = KeyedDataset(train_set, stage_transform(cfg), cfg.seed)
         self.stream = BatchStream(
@@ -396,7 +396,7 @@ class Trainer:
         self.val_sets: list[tuple[str, Any, Any]] = []
         if not (self.cfg.val.every and self.cfg.val.datasets and self.info.is_main):
             return
-        from las2.train.datasets import build_dataset_from_spec, protocol_for
+        from las2.train.dataset_specs import build_dataset_from_spec, protocol_for
 
         for spec in self.cfg.val.datasets:
             label = str(spec.get("label") or spec["name"])

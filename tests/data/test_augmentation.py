@@ -7,7 +7,6 @@ import pytest
 
 from las2.data.augmentation import (
     PhotometricConfig,
-    StereoAugmentation,
     photometric,
     random_crop,
     random_scale,
@@ -130,22 +129,6 @@ def test_symmetric_and_asymmetric_views():
     asym = photometric(s, np.random.default_rng(3), PhotometricConfig(asymmetric_prob=1.0))
     assert asym["meta"]["photometric"]["asymmetric"]
     assert not np.array_equal(asym["left"], asym["right"])
-
-
-def test_stereo_augmentation_reproducible():
-    aug = StereoAugmentation((16, 24), PhotometricConfig())
-    s = _coded_sample()
-    a = aug(s, np.random.default_rng([0, 0, 7]))
-    b = aug(s, np.random.default_rng([0, 0, 7]))
-    for k in ("left", "right", "disparity", "valid"):
-        np.testing.assert_array_equal(a[k], b[k])
-    y0, x0, _, _ = a["meta"]["crop"]
-    np.testing.assert_array_equal(a["disparity"], s["disparity"][y0 : y0 + 16, x0 : x0 + 24])
-
-
-@pytest.mark.parametrize("size", [(384, 768)])
-def test_default_crop_size(size):
-    assert StereoAugmentation().crop_size == size
 
 
 def _plane_sample(h: int = 40, w: int = 80, d0: float = 6.0, slope: float = 0.05) -> dict:

@@ -5,11 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
 
-from las2.data.augmentation import StereoAugmentation
 from las2.data.collate import collate_stereo
-from las2.data.synthetic import SyntheticStereoDataset
 from las2.errors import InputError
 
 
@@ -48,13 +45,3 @@ def test_collate_without_and_mixed_ground_truth():
 def test_collate_size_mismatch():
     with pytest.raises(InputError, match="different sizes"):
         collate_stereo([_sample(8, 12), _sample(8, 16)])
-
-
-def test_loader_results_do_not_depend_on_workers():
-    ds = SyntheticStereoDataset(4, 32, 64, seed=2, transform=StereoAugmentation((16, 32)))
-    runs = []
-    for workers in (0, 1):
-        loader = DataLoader(ds, batch_size=2, num_workers=workers, collate_fn=collate_stereo)
-        runs.append([b["left"] for b in loader] + [b["disparity"] for b in loader])
-    for a, b in zip(*runs, strict=True):
-        assert torch.equal(a, b)

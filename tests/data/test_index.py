@@ -6,8 +6,8 @@ import os
 
 import pytest
 
-from las2.data.benchmark import make_file_tree
 from las2.data.index import FileIndex, default_cache_dir
+from las2.data.speed import make_file_tree
 
 
 def _tree(root):

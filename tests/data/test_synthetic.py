@@ -116,18 +116,6 @@ def test_dataset_wrapper():
     with pytest.raises(IndexError):
         ds[5]
 
-    def crop(sample, rng):
-        y = int(rng.integers(0, 16))
-        return dict(sample, left=sample["left"][y : y + 16], right=sample["right"][y : y + 16], y=y)
-
-    aug = SyntheticStereoDataset(5, 32, 64, seed=3, transform=crop)
-    assert aug[2]["y"] == aug[2]["y"]
-    ys = set()
-    for e in range(6):
-        aug.set_epoch(e)
-        ys.add(aug[2]["y"])
-    assert len(ys) > 1  # the augmentation stream changes with the epoch, the scene does not
-
 
 def _hard_scenes(kind: str, n: int = 2, limit: int = 80):
     found = []

@@ -7,11 +7,11 @@ import pytest
 
 from las2.commands import eval as eval_cmd
 from las2.errors import DatasetError
-from las2.eval.benchmarks import load_benchmark
+from las2.eval.benchmark_sets import load_benchmark
 from las2.eval.protocol import PROTOCOLS, get_protocol
 from las2.eval.runner import evaluate
 
-fabricate = pytest.importorskip("las2.data.fabricate", reason="needs the las2.data readers")
+readers = pytest.importorskip("las2.data.readers", reason="needs the las2.data readers")
 pytest.importorskip("cv2", reason="these tests run the SGBM baseline (extra las2[sgbm])")
 
 
@@ -41,7 +41,7 @@ def _finite_metrics(doc):
 @pytest.mark.parametrize("name", sorted(set(PROTOCOLS) - {"real-mix"}))
 def test_eval_sgbm_on_fake_benchmark_writes_outputs(tmp_path, name, capsys):
     root = tmp_path / "data"
-    fabricate.write_fake_dataset(name, root, num_samples=2, height=48, width=96)
+    readers.write_fake_dataset(name, root, num_samples=2, height=48, width=96)
     out = tmp_path / "out"
     assert _run("--dataset", name, "--root", root, "--model", "sgbm", "--save-dir", out, "--save-images") == 0
     doc = json.loads((out / "results.json").read_text())
@@ -58,7 +58,7 @@ def test_eval_sgbm_on_fake_benchmark_writes_outputs(tmp_path, name, capsys):
 
 @pytest.mark.parametrize("name", ["kitti2015", "eth3d", "middlebury-h", "drivingstereo-weather"])
 def test_ground_truth_against_itself_is_zero(tmp_path, name):
-    fabricate.write_fake_dataset(name, tmp_path, num_samples=2, height=48, width=96)
+    readers.write_fake_dataset(name, tmp_path, num_samples=2, height=48, width=96)
     ds = load_benchmark(name, tmp_path)
     res = evaluate(GroundTruthMatcher(ds), ds, get_protocol(name), progress=False)
     assert res.counts["evaluated"] == 2
@@ -76,7 +76,7 @@ def test_wrong_root_shows_expected_layout(tmp_path):
 
 def test_partial_dataset_evaluates_what_exists(tmp_path, capsys):
     root = tmp_path / "kitti"
-    fabricate.write_fake_dataset("kitti2015", root, num_samples=3, height=48, width=96)
+    readers.write_fake_dataset("kitti2015", root, num_samples=3, height=48, width=96)
     (root / "training" / "disp_occ_0" / "000001_10.png").unlink()  # a pair without ground truth
     out = tmp_path / "out"
     assert _run("--dataset", "kitti2015", "--root", root, "--model", "sgbm", "--save-dir", out) == 0
@@ -118,10 +118,10 @@ def test_real_samples_sgbm_finite_and_ground_truth_zero(shared_dir, tmp_path, na
 
 
 def _fake_real_mix(root):
-    from las2.eval.benchmarks import REAL_MIX_PARTS
+    from las2.eval.benchmark_sets import REAL_MIX_PARTS
 
     for i, (name, folder) in enumerate(REAL_MIX_PARTS):
-        fabricate.write_fake_dataset(name, root / folder, num_samples=1, height=48, width=96, seed=i)
+        readers.write_fake_dataset(name, root / folder, num_samples=1, height=48, width=96, seed=i)
 
 
 def test_real_mix_gathers_parts_and_skimage(tmp_path):

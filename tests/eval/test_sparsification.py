@@ -105,13 +105,13 @@ def test_confidence_evaluation_summary_and_markdown() -> None:
         evaluation.add("c", gt, gt, gt, np.ones((4, 4), bool))
 
 
-fabricate = pytest.importorskip("las2.data.fabricate", reason="needs the las2.data readers")
+readers = pytest.importorskip("las2.data.readers", reason="needs the las2.data readers")
 
 
 def test_evaluate_with_confidence_adds_rows_and_summary(tmp_path) -> None:
-    from las2.eval.benchmarks import load_benchmark
+    from las2.eval.benchmark_sets import load_benchmark
 
-    fabricate.write_fake_dataset("middlebury-h", tmp_path, num_samples=2, height=48, width=96)
+    readers.write_fake_dataset("middlebury-h", tmp_path, num_samples=2, height=48, width=96)
     dataset = load_benchmark("middlebury-h", tmp_path)
 
     class NoisyMatcher:
@@ -144,7 +144,7 @@ def test_eval_command_confidence_writes_the_figures(tmp_path, capsys) -> None:
     from las2.commands import eval as eval_cmd
 
     root, out = tmp_path / "data", tmp_path / "out"
-    fabricate.write_fake_dataset("eth3d", root, num_samples=2, height=48, width=96)
+    readers.write_fake_dataset("eth3d", root, num_samples=2, height=48, width=96)
     parser = argparse.ArgumentParser()
     eval_cmd.add_arguments(parser)
     args = ["--dataset", "eth3d", "--root", str(root), "--model", "sgbm", "--save-dir", str(out)]

@@ -102,7 +102,7 @@ def test_no_8px_grid_on_a_real_pair(motorcycle) -> None:
 
 
 def test_no_8px_grid_on_eth3d(shared_dir, shipped_matcher) -> None:
-    from las2.eval.benchmarks import load_benchmark
+    from las2.eval.benchmark_sets import load_benchmark
 
     sample = load_benchmark("eth3d", shared_dir / "data" / "ETH3D")[0]
     _assert_no_grid(shipped_matcher.predict(sample["left"], sample["right"]).confidence)

@@ -62,7 +62,7 @@ def test_shipped_model_on_real_pairs(shared_dir):
     """las2 eval --dataset real-mix with the shipped weights: within a regression margin of the released numbers
     (mean bad-2 9.71 %, EPE 1.26 px; SGBM given the ground-truth range: 5.10 %, 0.86 px, which the shipped
     model does not beat yet, see the model card)."""
-    from las2.eval.benchmarks import load_benchmark
+    from las2.eval.benchmark_sets import load_benchmark
     from las2.eval.protocol import get_protocol
     from las2.eval.runner import evaluate
 

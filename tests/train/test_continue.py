@@ -28,7 +28,7 @@ def test_shipped_weights_are_the_packaged_file():
 
 
 def test_pseudo_spec_with_teacher_labels_once(pair_folder, tmp_path):
-    from las2.train.datasets import build_dataset_from_spec, label_if_missing
+    from las2.train.dataset_specs import build_dataset_from_spec, label_if_missing
 
     pairs, teacher_dir = pair_folder
     labels = tmp_path / "labels"
@@ -74,7 +74,7 @@ def test_channels_last_trains_the_same(tmp_path, quiet_run):
 def test_pseudo_cache_gives_the_same_samples(pair_folder, tmp_path):
     import numpy as np
 
-    from las2.train.datasets import build_dataset_from_spec
+    from las2.train.dataset_specs import build_dataset_from_spec
 
     pairs, teacher_dir = pair_folder
     spec = {"name": "pseudo", "root": str(pairs), "labels": str(tmp_path / "labels"), "teacher": str(teacher_dir)}

@@ -85,7 +85,7 @@ def test_generate_writes_labels_masks_and_report(pair_folder, tmp_path):
 
 
 def test_pseudo_label_dataset_serves_labels_as_ground_truth(pair_folder, tmp_path):
-    from las2.train.datasets import build_dataset_from_spec
+    from las2.train.dataset_specs import build_dataset_from_spec
 
     pairs, teacher_dir = pair_folder
     out = tmp_path / "labels"

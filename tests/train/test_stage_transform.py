@@ -7,7 +7,7 @@ import pytest
 
 from las2.errors import InputError
 from las2.train.config import config_from_dict
-from las2.train.datasets import StageTransform
+from las2.train.dataset_specs import StageTransform
 
 
 def _cfg(augment: dict, stage: int = 3):
@@ -53,3 +53,15 @@ def test_without_options_only_crops():
 def test_bad_options_are_errors(augment, match):
     with pytest.raises(InputError, match=match):
         StageTransform(_cfg(augment))
+
+
+def test_same_generator_same_sample_and_crop_matches_ground_truth():
+    transform = StageTransform(_cfg({"photometric": {}, "vflip": 0.5}, stage=2))
+    s = _sample()
+    a = transform(s, np.random.default_rng([0, 0, 7]))
+    b = transform(s, np.random.default_rng([0, 0, 7]))
+    for k in ("left", "right", "disparity", "valid", "left_student", "right_student"):
+        np.testing.assert_array_equal(a[k], b[k])
+    y0, x0, h, w = a["meta"]["crop"]
+    gt = s["disparity"][::-1] if a["meta"]["vflip"] else s["disparity"]
+    np.testing.assert_array_equal(a["disparity"], gt[y0 : y0 + h, x0 : x0 + w])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from las2.data.benchmark import bench_index, bench_loader, bench_synthetic, warp_error
+from las2.data.speed import bench_index, bench_loader, bench_synthetic, warp_error
 from las2.data.synthetic import SyntheticStereoDataset
 
 

@@ -18,7 +18,7 @@ def load_benchmark(name: str, root: str | Path, **kwargs: Any) -> Any:
     """The dataset (sized, indexable, yielding sample dicts) of benchmark ``name`` under ``root``.
 
     Benchmark names are those of :data:`las2.eval.protocol.PROTOCOLS`. All but ``real-mix`` are also dataset
-    names of :func:`las2.data.datasets.build_dataset` (training split, ground truth included). A root that does
+    names of :func:`las2.data.readers.build_dataset` (training split, ground truth included). A root that does
     not hold the benchmark raises :class:`las2.errors.DatasetError` showing the expected layout; pairs
     with a missing file are left out by the dataset (it logs how many), pairs without ground truth are
     kept and counted by the evaluation. ``real-mix`` is :class:`RealMixBenchmark`.
@@ -27,7 +27,7 @@ def load_benchmark(name: str, root: str | Path, **kwargs: Any) -> Any:
         raise InputError(f"unknown benchmark {name!r}; choose one of: {', '.join(PROTOCOLS)}")
     if name == "real-mix":
         return RealMixBenchmark(root, **kwargs)
-    from las2.data.datasets import build_dataset
+    from las2.data.readers import build_dataset
 
     return build_dataset(name, Path(root), **kwargs)
 
@@ -63,7 +63,7 @@ class RealMixBenchmark:
     name = "real-mix"
 
     def __init__(self, root: str | Path, include_skimage: bool = True) -> None:
-        from las2.data.datasets import build_dataset
+        from las2.data.readers import build_dataset
 
         self.root = Path(root)
         self.parts: list[tuple[str, Any]] = []

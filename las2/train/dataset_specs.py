@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from las2.errors import DatasetError, InputError
+from las2.train.batches import MixedDataset
 from las2.train.config import TrainConfig, expand_path
-from las2.train.data import MixedDataset
 
 _SPEC_KEYS = ("name", "root", "repeat", "label", "protocol")
 
