@@ -10,10 +10,7 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, write_fake_image
-
-Sample = dict[str, Any]
-
+from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
 
 #: The ``crestereo`` encoding: uint16 PNG, d = v / 32, v = 0 invalid.
 CRESTEREO = formats.scaled_uint16(32.0)

@@ -9,11 +9,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import IMG_EXT, Record, StereoDataset, file_stem, kitti_calib_text, write_fake_image
+from las2.data.readers.base import IMG_EXT, Record, Sample, StereoDataset, file_stem, kitti_calib_text, write_fake_image
 from las2.data.readers.kitti import KITTI
-
-Sample = dict[str, Any]
-
 
 #: The ``drivingstereo-half`` encoding: the KITTI one, d = v / 256.
 DRIVINGSTEREO_HALF = KITTI
@@ -28,6 +25,7 @@ FAKE_SEQUENCE = "2018-07-09-16-11-56"
 
 
 def sequence_of(stem: str) -> str:
+    """The sequence of a DrivingStereo frame stem ``<seq>_<timestamp>``."""
     return stem.split("_", 1)[0]
 
 

@@ -10,10 +10,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, file_stem, is_image, write_fake_image
+from las2.data.readers.base import Record, Sample, StereoDataset, file_stem, is_image, write_fake_image
 from las2.data.readers.drivingstereo import DRIVINGSTEREO_FULL, DRIVINGSTEREO_HALF, FAKE_SEQUENCE
-
-Sample = dict[str, Any]
 
 
 class DrivingStereoWeatherDataset(StereoDataset):

@@ -11,10 +11,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, write_fake_image
+from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
 from las2.errors import DatasetError
-
-Sample = dict[str, Any]
 
 
 def _read_dynamic_replica(path: formats.PathLike, fx_baseline: float | None = None, **_):

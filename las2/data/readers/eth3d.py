@@ -7,9 +7,15 @@ from pathlib import Path
 from typing import Any
 
 from las2.data import formats
-from las2.data.readers.base import PfmCalibDataset, Record, middlebury_calib, nocc_mask, sparse_valid, write_fake_image
-
-Sample = dict[str, Any]
+from las2.data.readers.base import (
+    PfmCalibDataset,
+    Record,
+    Sample,
+    middlebury_calib,
+    nocc_mask,
+    sparse_valid,
+    write_fake_image,
+)
 
 
 class ETH3DDataset(PfmCalibDataset):

@@ -11,10 +11,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, write_fake_image
+from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
 from las2.errors import DatasetError
-
-Sample = dict[str, Any]
 
 
 def _read_fallingthings(path: formats.PathLike, fx: float | None = None, baseline: float = 0.06, **kw):

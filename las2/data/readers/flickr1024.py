@@ -6,9 +6,7 @@ import os
 from pathlib import Path
 from typing import Any, ClassVar
 
-from las2.data.readers.base import Record, StereoDataset, write_fake_image
-
-Sample = dict[str, Any]
+from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
 
 
 class Flickr1024Dataset(StereoDataset):

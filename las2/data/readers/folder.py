@@ -11,6 +11,7 @@ import numpy as np
 from las2.data import formats
 from las2.data.readers.base import (
     Record,
+    Sample,
     StereoDataset,
     file_stem,
     is_image,
@@ -19,8 +20,6 @@ from las2.data.readers.base import (
     read_pfm_gt,
     write_fake_image,
 )
-
-Sample = dict[str, Any]
 
 
 class FolderDataset(StereoDataset):

@@ -6,9 +6,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from las2.data.readers.base import Record, StereoDataset, replace_last, strip_ext, write_fake_image
-
-Sample = dict[str, Any]
+from las2.data.readers.base import Record, Sample, StereoDataset, replace_last, strip_ext, write_fake_image
 
 
 class Holopix50KDataset(StereoDataset):

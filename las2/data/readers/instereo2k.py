@@ -9,10 +9,7 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, write_fake_image
-
-Sample = dict[str, Any]
-
+from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
 
 #: The ``instereo2k`` encoding: uint16 PNG, d = v / 100, v = 0 invalid.
 INSTEREO2K = formats.scaled_uint16(100.0)

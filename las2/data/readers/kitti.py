@@ -9,10 +9,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, kitti_calib_text, strip_ext, write_fake_image
-
-Sample = dict[str, Any]
-
+from las2.data.readers.base import Record, Sample, StereoDataset, kitti_calib_text, strip_ext, write_fake_image
 
 #: The ``kitti`` encoding: uint16 PNG, d = v / 256, v = 0 invalid (also DrivingStereo half resolution).
 KITTI = formats.scaled_uint16(256.0)

@@ -12,6 +12,7 @@ import numpy as np
 from las2.data import formats
 from las2.data.readers.base import (
     Record,
+    Sample,
     StereoDataset,
     find_child,
     is_image,
@@ -20,8 +21,6 @@ from las2.data.readers.base import (
     strip_ext,
     write_fake_image,
 )
-
-Sample = dict[str, Any]
 
 
 class SceneFlowDataset(StereoDataset):

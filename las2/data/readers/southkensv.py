@@ -8,9 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from las2.data.readers.base import Record, StereoDataset, is_image, replace_last, strip_ext, write_fake_image
-
-Sample = dict[str, Any]
+from las2.data.readers.base import Record, Sample, StereoDataset, is_image, replace_last, strip_ext, write_fake_image
 
 
 class SouthKenSVDataset(StereoDataset):

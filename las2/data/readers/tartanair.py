@@ -9,10 +9,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, replace_last, strip_ext, write_fake_image
+from las2.data.readers.base import Record, Sample, StereoDataset, replace_last, strip_ext, write_fake_image
 from las2.errors import DatasetError
-
-Sample = dict[str, Any]
 
 
 def _read_tartanair(path: formats.PathLike, fx: float | None = None, baseline: float | None = None, **_):

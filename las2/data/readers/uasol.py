@@ -10,9 +10,7 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, strip_ext, write_fake_image
-
-Sample = dict[str, Any]
+from las2.data.readers.base import Record, Sample, StereoDataset, strip_ext, write_fake_image
 
 
 def _read_uasol(path: formats.PathLike, fx: float | None = None, baseline: float | None = None, **_):

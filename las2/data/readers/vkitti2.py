@@ -11,10 +11,8 @@ from typing import Any
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers.base import Record, StereoDataset, is_image, strip_ext, write_fake_image
+from las2.data.readers.base import Record, Sample, StereoDataset, is_image, strip_ext, write_fake_image
 from las2.errors import DatasetError
-
-Sample = dict[str, Any]
 
 
 def _read_vkitti2(path: formats.PathLike, fx: float | None = None, baseline: float | None = None, **_):
