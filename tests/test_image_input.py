@@ -9,7 +9,7 @@ from torch import nn
 
 from las2.api import StereoMatcher
 from las2.data import formats
-from las2.data.datasets import build_dataset
+from las2.data.readers import build_dataset
 from las2.image_input import load_image, read_image, sixteen_to_eight_bit, to_rgb
 
 
