@@ -1,11 +1,15 @@
-"""An inference-only copy of a trained LAS2 model, faster on the CPU, same outputs.
+"""An inference-only copy of a trained model, faster on the CPU, same outputs.
 
 >>> fast = las2.deploy.inference.optimize_for_inference(las2.create_model("las2-s", weights=...))
 >>> disparity, confidence = fast.infer(left, right)   # same contract as LAS2.infer
 
-:func:`optimize_for_inference` never modifies the model it is given: it deep-copies it, then applies the
-transformations selected by :class:`InferenceOptions` (each can be switched off to measure it, see
-``benchmarks/cpu_speed.py``):
+:func:`optimize_for_inference` never modifies the model it is given: it deep-copies it, applies the generic
+module transforms (:func:`transform_modules`), then lets the architecture swap in its inference components:
+``work.use_inference_components(options)``, a method of the architecture class (:class:`las2.models.las2.LAS2`
+has one). The copy then runs the model's own, single forward; :class:`InferenceModel` only calls it under
+``torch.no_grad``. An architecture without that method gets the generic transforms only (and one
+:class:`GenericOptimizationWarning`). The transformations, selected by :class:`InferenceOptions` (each can be
+switched off to measure it, see ``benchmarks/cpu_speed.py``):
 
 - ``gemm_blocks``: every FasterNet block becomes a :class:`las2.deploy.blocks.GemmFasterNetBlock` (BN folded,
   bias inside the GEMM, GELU in place, residual inside the GEMM), sharing one scratch
@@ -15,10 +19,11 @@ transformations selected by :class:`InferenceOptions` (each can be switched off 
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
   replicate-padded ones an explicit pad + convolution (:class:`las2.deploy.blocks.ReplicatePadConv`);
 - ``channels_last``: weights and activations in ``torch.channels_last`` memory format;
-- ``fast_correlation`` / ``fast_upsample`` (S/M/L only): the cost volume and the final softmax + context
-  upsampling use :mod:`las2.deploy.fast_ops`;
+- ``fast_correlation`` / ``fast_upsample`` (S/M/L components): the cost volume
+  (:class:`las2.models.cost_volume.Correlation`) and the final softmax + context upsampling
+  (:class:`las2.models.upsampling.ContextUpsampler`) use their fast variants;
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
-- ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling;
+- ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling components;
 - ``fast_h`` (H only): the test-mode pass of :class:`las2.deploy.h_fast.FastHRunner` (fused conv + activation,
   merged GRU gates, reused concatenation buffers, last-iteration-only mask head);
 - ``precision="bf16"``: a weight transform: every weight and buffer is cast to bfloat16 once and the network
@@ -34,6 +39,7 @@ It is for inference only: no training-mode outputs, no gradients.
 from __future__ import annotations
 
 import copy
+import warnings
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -47,15 +53,6 @@ from las2.deploy.blocks import (
     ReplicatePadConv,
     Workspace,
     is_pointwise,
-)
-from las2.deploy.fast_ops import (
-    correlation_band,
-    correlation_gather,
-    correlation_inplace,
-    graph_context_upsample,
-    graph_disparity_regression,
-    normalize_image,
-    softmax_context_upsample,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
 
@@ -83,7 +80,11 @@ class InferenceOptions:
         return ", ".join(on) if on else "none"
 
 
-_CORRELATIONS = {"band": correlation_band, "inplace": correlation_inplace, "gather": correlation_gather}
+FAST_CORRELATIONS = ("band", "inplace", "gather")  # las2.models.cost_volume.Correlation methods
+
+
+class GenericOptimizationWarning(UserWarning):
+    """The model's architecture defines no ``use_inference_components``: only the generic transforms apply."""
 
 
 def _replace_modules(model: nn.Module, predicate: Any, build: Any) -> int:
@@ -134,17 +135,21 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
         model.to(torch.bfloat16)
         normalize = getattr(model, "normalize", None)
         if normalize is not None:
-            normalize.float()  # images are normalised in float32, then cast (see InferenceModel._prepare)
+            normalize.float()  # images are normalised in float32, then cast (LAS2: its normalize component)
     return counts
 
 
 class InferenceModel(nn.Module):
-    """Inference wrapper around a transformed copy of a LAS2 model (S, M, L or H).
+    """Inference wrapper around a transformed copy of a model (any architecture).
 
-    ``forward(left, right, test_mode=True, **kw)`` → B×1×H×W disparity (px); ``infer(left, right, **kw)`` →
-    (disparity, confidence), both as the wrapped model defines them. Inputs: B×3×H×W RGB 0..255 float, H and W
-    multiples of 32. For S/M/L the test-mode pass is re-implemented here so that the fast cost volume and
-    upsampling can be used; H runs its own forward on the transformed modules.
+    ``forward(left, right, test_mode=True, **kw)`` → ``model(left, right, test_mode=True, **kw)`` and
+    ``infer(left, right, **kw)`` → ``model.infer(left, right, **kw)``, under ``torch.no_grad``: the wrapped
+    model's own forward, with the components :func:`optimize_for_inference` swapped in. Inputs: B×3×H×W RGB
+    0..255 float (for LAS2, H and W multiples of 32). A model with ``use_inference_components`` takes these
+    inputs as they are (its components cast and lay out the image); for the others the inputs are cast to the
+    compute dtype and memory format first.
+
+    LAS2-H, until it has its own ``use_inference_components``, runs :class:`las2.deploy.h_fast.FastHRunner`.
     """
 
     def __init__(self, model: nn.Module, options: InferenceOptions, counts: dict[str, int]) -> None:
@@ -152,11 +157,9 @@ class InferenceModel(nn.Module):
         self.model = model
         self.options = options
         self.counts = counts
-        from las2.models.las2 import LAS2
-
-        self.feed_forward = isinstance(model, LAS2)
+        self.has_components = callable(getattr(model, "use_inference_components", None))
         self.fast_h = None
-        if not self.feed_forward and options.fast_h and options.channels_last:
+        if not self.has_components and _is_las2_h(model) and options.fast_h and options.channels_last:
             from las2.deploy.h_fast import FastHRunner
 
             self.fast_h = FastHRunner(model)
@@ -171,80 +174,30 @@ class InferenceModel(nn.Module):
         return torch.bfloat16 if self.options.precision == "bf16" else torch.float32
 
     def _prepare(self, image: Tensor) -> Tensor:
+        """The input as a model without inference components runs it (compute dtype, memory format)."""
+        if self.has_components or not isinstance(image, Tensor):
+            return image  # the model's components prepare it / the model reports the bad input
         if self.options.precision == "bf16" and image.dtype != torch.bfloat16:
             image = image.to(torch.bfloat16)
         if self.options.channels_last:
             return image.contiguous(memory_format=torch.channels_last)
         return image
 
-    def _normalized(self, image: Tensor) -> Tensor:
-        """The normalised image in the compute dtype and memory format (one pass; graphs keep the module)."""
-        norm = self.model.normalize
-        if self.options.graph_ops:
-            return self._prepare(norm(image))
-        return normalize_image(image, norm.image_mean, norm.image_std, self.compute_dtype, self.options.channels_last)
-
-    def _feed_forward(self, left: Tensor, right: Tensor, confidence: bool = False) -> tuple[Tensor, Tensor | None]:
-        """S/M/L test pass → (full-res disparity B×1×H×W px, full-res confidence B×1×H×W or None); the inputs
-        were checked by :meth:`forward` / :meth:`infer`."""
-        from las2.models.confidence import confidence_map
-        from las2.models.cost_volume import correlation_volume
-        from las2.models.upsampling import context_upsample, disparity_regression
-
-        m = self.model
-        opts = self.options
-        left_n = self._normalized(left)
-        if opts.batch_views:
-            b = left.shape[0]
-            both = m.fnet(torch.cat([left_n, self._normalized(right)], dim=0))
-            feats_l = [f[:b] for f in both]
-            right_p2 = both[0][b:]
-            del both
-        else:
-            # Only p2 of the right view is needed: its other levels and normalized image are dropped early.
-            right_p2 = m.fnet(self._normalized(right))[0]
-            feats_l = m.fnet(left_n)
-        correlation = _CORRELATIONS.get(opts.fast_correlation or "", correlation_volume)
-        cost = correlation(feats_l[0], right_p2, m.num_disp)
-        del right_p2
-        cost = self._prepare(cost) if opts.channels_last else cost.contiguous()
-        logits = m.cost_agg(cost, feats_l)
-        del cost
-        if opts.graph_ops:
-            disp, prob = graph_disparity_regression(logits.float())
-        else:
-            disp, prob = disparity_regression(logits.float().contiguous())
-        del logits
-        conf = confidence_map(prob, disp, left.shape[-2:]) if confidence else None
-        del prob
-        weights_logits = m.refine_3(m.refine_2(m.refine_1(feats_l[0]), m.stem_2(left_n)))
-        del feats_l, left_n
-        if opts.graph_ops:
-            disp_up = graph_context_upsample(disp * 4.0, weights_logits)
-        elif opts.fast_upsample:
-            disp_up = softmax_context_upsample(disp * 4.0, weights_logits)
-        else:
-            disp_up = context_upsample(disp * 4.0, torch.softmax(weights_logits, dim=1).float())
-        return disp_up, conf
-
     def forward(
         self, left: Tensor, right: Tensor, test_mode: bool = True, iters: int | None = None, **kwargs: Any
     ) -> Tensor:
-        """B×1×H×W disparity (px) of the wrapped model's test mode; ``iters`` is for LAS2-H only."""
+        """B×1×H×W disparity (px) of the wrapped model's test mode; ``iters`` is for iterative models."""
         if not test_mode:
             raise ValueError("an inference model only has the test-mode output (use the original model to train)")
-        from las2.models.las2 import check_input_size
-
-        check_input_size(left, right)
         with torch.no_grad():
-            if self.feed_forward:
-                if iters is not None or kwargs:
-                    raise ValueError(f"unsupported arguments for a feed-forward model: {['iters', *kwargs]}")
-                return self._feed_forward(left, right)[0]
-            if self._use_fast_h(left) and not kwargs:
-                return self.fast_h.run(left, right, self._h_iters(iters))[0]
+            if self.fast_h is not None:  # LAS2-H without its own components
+                from las2.models.las2 import check_input_size
+
+                check_input_size(left, right)
+                if self._use_fast_h(left) and not kwargs:
+                    return self.fast_h.run(left, right, self._h_iters(iters))[0]
             if iters is not None:
-                kwargs["iters"] = iters
+                kwargs["iters"] = _check_takes_iters(self.model, self.model.forward, iters)
             return self.model(self._prepare(left), self._prepare(right), test_mode=True, **kwargs)
 
     def _use_fast_h(self, image: Tensor) -> bool:
@@ -257,22 +210,38 @@ class InferenceModel(nn.Module):
         return check_iters(self.model.iters if iters is None else iters)
 
     @torch.no_grad()
-    def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
+    def infer(self, left: Tensor, right: Tensor, iters: int | None = None, **kwargs: Any) -> tuple[Tensor, Tensor]:
         """(disparity B×1×H×W px, confidence B×1×H×W in [0, 1]) as the wrapped model's ``infer``."""
-        from las2.models.las2 import check_input_size
+        if self.fast_h is not None:  # LAS2-H without its own components
+            from las2.models.las2 import check_input_size
 
-        check_input_size(left, right)
-        if not self.feed_forward:
-            if self._use_fast_h(left):
+            check_input_size(left, right)
+            if self._use_fast_h(left) and not kwargs:
                 from las2.models.confidence import confidence_map
 
                 disp_up, init_disp, prob = self.fast_h.run(left, right, self._h_iters(iters))
                 return disp_up, confidence_map(prob, init_disp, left.shape[-2:])
-            kwargs = {} if iters is None else {"iters": iters}
-            return self.model.infer(self._prepare(left), self._prepare(right), **kwargs)
+        infer = getattr(self.model, "infer", None)
+        if infer is None:
+            raise TypeError(f"{type(self.model).__name__} has no infer(left, right) → (disparity, confidence)")
         if iters is not None:
-            raise ValueError("iters applies to LAS2-H only")
-        return self._feed_forward(left, right, confidence=True)
+            kwargs["iters"] = _check_takes_iters(self.model, infer, iters)
+        return infer(self._prepare(left), self._prepare(right), **kwargs)
+
+
+def _check_takes_iters(model: nn.Module, method: Any, iters: int) -> int:
+    """``iters`` if ``method`` takes it, else ValueError (feed-forward models have no iterations)."""
+    import inspect
+
+    if "iters" not in inspect.signature(method).parameters:
+        raise ValueError(f"iters applies to iterative models only ({type(model).__name__} is feed-forward)")
+    return iters
+
+
+def _is_las2_h(model: nn.Module) -> bool:
+    from las2.models.las2_h import LAS2H
+
+    return isinstance(model, LAS2H)
 
 
 EXPORT_OPTIONS = InferenceOptions(
@@ -286,9 +255,9 @@ EXPORT_OPTIONS = InferenceOptions(
     graph_ops=True,
     reuse_buffers=False,
 )
-"""Options of the graph that :func:`las2.deploy.onnx.export_onnx` exports for S/M/L: BatchNorm folded, plain
-convolutions (runtimes fuse and lay them out themselves), the MatMul + Gather cost volume and explicit channel
-softmaxes instead of a 48-step loop and Softmax on a non-last axis."""
+"""Options of the graph that :func:`las2.deploy.onnx.export_onnx` exports for S/M/L: the one model with BatchNorm
+folded, plain convolutions (runtimes fuse and lay them out themselves) and its export components: the MatMul +
+Gather cost volume and explicit channel softmaxes instead of a 48-step loop and Softmax on a non-last axis."""
 
 
 def optimize_for_inference(
@@ -297,7 +266,9 @@ def optimize_for_inference(
     """A faster inference copy of ``model``.
 
     Args:
-        model: a LAS2 model (S/M/L/H) with trained weights.
+        model: a stereo model with trained weights: LAS2-S/M/L/H, or any architecture with the
+            ``forward(left, right, test_mode=True)`` contract (it gets the generic transforms, and its
+            ``use_inference_components(options)`` if it defines one).
         options: which transformations to apply (default: all); keyword ``overrides`` replace single fields,
             e.g. ``optimize_for_inference(m, channels_last=False)``.
         inplace: transform ``model`` itself instead of a deep copy (saves the copy's memory; ``model`` must
@@ -309,9 +280,19 @@ def optimize_for_inference(
     from las2.deploy.precision import check_precision
 
     options = replace(options, precision=check_precision(options.precision))
-    if options.fast_correlation not in (None, *_CORRELATIONS):
-        raise ValueError(f"fast_correlation must be one of {sorted(_CORRELATIONS)} or None")
+    if options.fast_correlation not in (None, *FAST_CORRELATIONS):
+        raise ValueError(f"fast_correlation must be one of {list(FAST_CORRELATIONS)} or None")
     work = (model if inplace else copy.deepcopy(model)).eval()
     counts = transform_modules(work, options)
     counts["batchnorms_left"] = count_batchnorms(work)
+    use_components = getattr(work, "use_inference_components", None)
+    if callable(use_components):
+        use_components(options)
+    elif not _is_las2_h(work):  # LAS2-H: FastHRunner (InferenceModel) until it has its own components
+        warnings.warn(
+            f"{type(work).__name__} defines no use_inference_components(options): optimizing it applies only the "
+            "generic module transforms (BatchNorm folding, GEMM blocks, 1×1 GEMMs, channels-last, weight cast)",
+            GenericOptimizationWarning,
+            stacklevel=2,
+        )
     return InferenceModel(work, options, counts).eval()

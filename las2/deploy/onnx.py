@@ -109,10 +109,11 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
     from las2.models.las2 import LAS2
 
     if isinstance(model, LAS2) and graph_ops:
-        # S/M/L: the export-friendly inference copy (BN folded, MatMul + Gather volume, explicit softmaxes).
+        # S/M/L: a copy of the one model with BN folded and its export components (MatMul + Gather volume,
+        # explicit softmaxes, loop-free upsampling) swapped in; its own forward is traced.
         from las2.deploy.inference import EXPORT_OPTIONS, optimize_for_inference
 
-        net = optimize_for_inference(model, EXPORT_OPTIONS, fold_bn=fold_bn)
+        net = optimize_for_inference(model, EXPORT_OPTIONS, fold_bn=fold_bn).model
     else:
         net = copy.deepcopy(model).eval()
         if fold_bn:
@@ -161,9 +162,10 @@ def export_onnx(
             torch's down-conversion from 18 cannot convert Pad), dynamo above 20 and for ``fp16`` exports of
             the model's own operations.
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
-        graph_ops: S/M/L: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
-            volume is one MatMul + Gather and whose softmaxes are explicit (≈2× faster in onnxruntime than the
-            model's 48-step loop and channel-axis Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
+        graph_ops: S/M/L: export the model with the export components of
+            :data:`las2.deploy.inference.EXPORT_OPTIONS`: its cost volume is one MatMul + Gather and its
+            softmaxes are explicit (≈2× faster in onnxruntime than the reference 48-step loop and channel-axis
+            Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
             (gathers instead of GridSample, merged GRU gates; 1.32× faster in onnxruntime). False exports
             the model's own operations.
         verbose: show the exporter's progress messages and warnings.

@@ -1,14 +1,25 @@
-"""Correlation cost volumes at 1/4 resolution.
+"""Correlation cost volumes at 1/4 resolution, and the swappable correlation component of LAS2-S/M/L.
 
-Both volumes are built from D shifted products (one slice per disparity), never through ``unfold`` and never
-materialising a B×C×h×w×D tensor, which keeps them cheap on the CPU and exportable to ONNX.
+The reference volumes are built from D shifted products (one slice per disparity), never through ``unfold`` and
+never materialising a B×C×h×w×D tensor, which keeps them cheap on the CPU and exportable to ONNX.
+
+:class:`Correlation` is the component :class:`las2.models.las2.LAS2` calls for its cost volume. Its ``method``
+picks one of four implementations of the same volume (equal up to float summation order, checked in
+``tests/models/test_cost_volume.py``):
+
+- ``"reference"``: :func:`correlation_volume` (the model's own; differentiable, fused backward in training);
+- ``"band"``: :func:`correlation_band`, per-row GEMMs and one strided read of the D-wide band (fastest on CPU);
+- ``"inplace"``: :func:`correlation_inplace`, the shifted products written into a preallocated volume;
+- ``"gather"``: :func:`correlation_gather`, one MatMul + Gather, loop-free (the ONNX export's).
 """
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor
+from torch import Tensor, nn
+
+CORRELATION_METHODS = ("reference", "band", "inplace", "gather")
 
 
 def _shifted_products(left: Tensor, right: Tensor, num_disp: int, reduce) -> list[Tensor]:
@@ -121,3 +132,123 @@ def groupwise_correlation(left: Tensor, right: Tensor, num_disp: int = 48, num_g
         return t.reshape(b, num_groups, per_group, h, t.shape[-1]).mean(dim=2)
 
     return torch.stack(_shifted_products(left, right, num_disp, reduce), dim=2).contiguous()
+
+
+def correlation_inplace(left: Tensor, right: Tensor, num_disp: int = 48) -> Tensor:
+    """C[b, d, y, x] = mean_c left[b, c, y, x] · right[b, c, y, x − d] for x ≥ d, else 0.
+
+    Args:
+        left, right: B×C×h×w features (any memory format).
+        num_disp: number of disparity hypotheses D.
+    Returns:
+        B×D×h×w contiguous volume.
+    """
+    b, c, h, w = left.shape
+    volume = left.new_zeros(b, num_disp, h, w)
+    for d in range(min(num_disp, w)):
+        if d == 0:
+            volume[:, 0] = (left * right).mean(dim=1)
+        else:
+            volume[:, d, :, d:] = (left[..., d:] * right[..., : w - d]).mean(dim=1)
+    return volume
+
+
+def correlation_band(left: Tensor, right: Tensor, num_disp: int = 48, rows_per_chunk: int = 8) -> Tensor:
+    """Same volume as :func:`correlation_volume`, from per-row GEMMs, returned in channels-last layout.
+
+    For every image row y, P_y = L_y · R̃_yᵀ with L_y the w×C left pixels and R̃_y the right pixels (scaled by
+    1/C) preceded by D zero rows, so P_y[x, x − d + D] = C[d, y, x] and the zero rows supply the x < d zeros.
+    The D-wide band of each row is then read with one strided view (no per-disparity loop) and copied, in
+    reversed d order, into a B×h×w×D buffer: the channels-last memory of the B×D×h×w volume that the
+    aggregation consumes. Rows go ``rows_per_chunk`` at a time so the w×(w+D) products stay small (all rows at
+    once would need B·h·w·(w+D) floats, 42 MB at 1248 px). Costs (w + D)/D times the multiply-adds of the
+    direct form, at GEMM speed.
+
+    Args:
+        left, right: B×C×h×w features (channels-last input avoids transpose copies).
+        num_disp: D.
+        rows_per_chunk: image rows per batched GEMM.
+    Returns:
+        B×D×h×w volume (a channels-last tensor).
+    """
+    b, c, h, w = left.shape
+    d = num_disp
+    wide = w + d
+    rows_l = left.permute(0, 2, 3, 1).reshape(b * h, w, c)
+    rows_r = right.permute(0, 2, 3, 1).reshape(b * h, w, c)
+    padded_r = torch.cat([rows_r.new_zeros(b * h, d, c), rows_r * (1.0 / c)], dim=1)  # (B·h)×(D+w)×C
+    volume = left.new_empty(b * h, w, d)
+    for r0 in range(0, b * h, rows_per_chunk):
+        r1 = min(b * h, r0 + rows_per_chunk)
+        products = torch.bmm(rows_l[r0:r1], padded_r[r0:r1].transpose(1, 2))  # n×w×(w+D), contiguous
+        # band[r, x, k] = products[r, x, x + 1 + k] = C[d = D − 1 − k, y, x]
+        band = products.as_strided((r1 - r0, w, d), (w * wide, wide + 1, 1), storage_offset=1)
+        volume[r0:r1] = band.flip(-1)
+    return volume.view(b, h, w, d).permute(0, 3, 1, 2)
+
+
+def correlation_gather(left: Tensor, right: Tensor, num_disp: int = 48) -> Tensor:
+    """Same volume as :func:`correlation_band`, in export-friendly operations (MatMul + Gather, no loops).
+
+    P = L · R̃ᵀ per image row (R̃: right pixels / C after D zero rows), then the band P[x, x + 1 + k] is read
+    with a Gather of computed indices (k = D − 1 − d). One ONNX MatMul, Gather and a few reshapes replace the
+    48 slices, products, reductions and pads of the model's loop; valid for dynamic sizes. Needs B·h·w·(w+D)
+    floats for P.
+
+    Args:
+        left, right: B×C×h×w features.
+        num_disp: D.
+    Returns:
+        B×D×h×w volume (a permuted view of a B×h×w×D tensor).
+    """
+    b, c, h, w = left.shape
+    d = num_disp
+    rows_l = left.permute(0, 2, 3, 1).reshape(b * h, w, c)
+    rows_r = right.permute(0, 2, 3, 1).reshape(b * h, w, c) * (1.0 / c)
+    padded_r = F.pad(rows_r, (0, 0, d, 0))  # (B·h)×(D+w)×C, D zero rows first
+    products = torch.matmul(rows_l, padded_r.transpose(1, 2)).reshape(b * h, w * (w + d))
+    x = torch.arange(w, device=left.device).unsqueeze(1)
+    k = torch.arange(d - 1, -1, -1, device=left.device).unsqueeze(0)  # reversed: column j ↔ disparity j
+    index = (x * (w + d + 1) + 1 + k).reshape(-1)  # products[r, x, x + D − d] for d = 0..D−1
+    band = torch.index_select(products, 1, index)
+    return band.reshape(b, h, w, d).permute(0, 3, 1, 2)
+
+
+class Correlation(nn.Module):
+    """The cost-volume component of LAS2-S/M/L: ``forward(left, right, num_disp)`` → B×D×h×w volume.
+
+    C[b, d, y, x] = mean_c left[b, c, y, x] · right[b, c, y, x − d] for x ≥ d, else 0, whatever the ``method``
+    (see the module docstring). It has no parameters, so swapping it leaves the state dict unchanged.
+
+    Args:
+        method: ``"reference"``, ``"band"``, ``"inplace"`` or ``"gather"``.
+        backward: how ``"reference"`` is differentiated in training: ``"fused"`` (hand-written backward) or
+            ``"autograd"``; the other methods are for inference.
+        channels_last: return the volume in ``torch.channels_last`` memory (what a channels-last aggregation
+            reads without a copy); otherwise contiguous.
+    """
+
+    def __init__(self, method: str = "reference", backward: str = "fused", channels_last: bool = False) -> None:
+        super().__init__()
+        if method not in CORRELATION_METHODS:
+            raise ValueError(f"correlation method must be one of {CORRELATION_METHODS}, got {method!r}")
+        self.method = method
+        self.backward = backward
+        self.channels_last = channels_last
+
+    def forward(self, left: Tensor, right: Tensor, num_disp: int) -> Tensor:
+        """Args: ``left``, ``right`` B×C×h×w features at 1/4 resolution; ``num_disp`` D. Returns B×D×h×w."""
+        if self.method == "band":
+            volume = correlation_band(left, right, num_disp)
+        elif self.method == "inplace":
+            volume = correlation_inplace(left, right, num_disp)
+        elif self.method == "gather":
+            volume = correlation_gather(left, right, num_disp)
+        else:
+            volume = correlation_volume(left, right, num_disp, self.backward)
+        if self.channels_last:
+            return volume.contiguous(memory_format=torch.channels_last)
+        return volume.contiguous()
+
+    def extra_repr(self) -> str:
+        return f"method={self.method!r}, backward={self.backward!r}, channels_last={self.channels_last}"

@@ -2,11 +2,20 @@
 
 Pipeline (see ARCHITECTURE.md): normalize → FeatureNet on each view → correlation volume (48 hypotheses at 1/4)
 → CostAggregation → soft-argmax at 1/4 → context upsampling ×4 with weights from the left image.
+
+There is one forward. The parameter-free steps are swappable components, attributes set in ``__init__`` to
+the reference implementations, RAFT-Stereo / timm style: ``normalize`` (:class:`ImageNormalizer`),
+``correlation`` (:class:`las2.models.cost_volume.Correlation`), ``regression``
+(:class:`las2.models.upsampling.SoftArgmax`), ``upsample`` (:class:`las2.models.upsampling.ContextUpsampler`)
+and the flag ``batch_views``. :meth:`LAS2.use_inference_components` swaps in the fast, exportable or
+low-precision variants (called by :func:`las2.deploy.inference.optimize_for_inference` and so by the ONNX
+export); none has parameters, so the state dict is the same whichever is in use.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -14,14 +23,9 @@ from torch import Tensor, nn
 
 from las2.models.aggregation import CostAggregation
 from las2.models.confidence import confidence_map
-from las2.models.cost_volume import correlation_volume
+from las2.models.cost_volume import CORRELATION_METHODS, Correlation
 from las2.models.neck import FeatureNet
-from las2.models.upsampling import (
-    build_context_head,
-    context_upsample,
-    context_weights,
-    disparity_regression,
-)
+from las2.models.upsampling import ContextUpsampler, SoftArgmax, build_context_head
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -38,16 +42,57 @@ class LAS2Config:
     max_disp: int = MAX_DISPARITY
 
 
+def normalize_image(image: Tensor, mean: Tensor, std: Tensor, dtype: torch.dtype, channels_last: bool) -> Tensor:
+    """(image / 255 − mean) / std as one multiply-add, written as ``dtype`` in the requested memory format.
+
+    The fused form of :class:`ImageNormalizer` (equal to float rounding).
+
+    Args:
+        image: B×3×H×W RGB in 0..255.
+        mean, std: 1×3×1×1 per-channel ImageNet statistics (of 0..1 images).
+    Returns:
+        B×3×H×W normalised image.
+    """
+    scale = 1.0 / (255.0 * std.float())
+    shift = -mean.float() / std.float()
+    out = torch.addcmul(shift, image.float(), scale)
+    if channels_last:
+        return out.to(dtype, memory_format=torch.channels_last)
+    return out.to(dtype)
+
+
 class ImageNormalizer(nn.Module):
-    """x_n = (x / 255 − mean) / std per channel, for B×3×H×W RGB in 0..255 (buffers are not in the state dict)."""
+    """x_n = (x / 255 − mean) / std per channel, for B×3×H×W RGB in 0..255 (buffers are not in the state dict).
+
+    The normalisation component. By default it is the reference: the formula above, contiguous, in the input's
+    dtype. Inference copies set ``fused`` (one :func:`normalize_image` pass from float32 input),
+    ``output_dtype`` (the network's compute dtype, e.g. bfloat16; None: keep the dtype) and ``channels_last``
+    (the output's memory format) so that the image reaches the first convolution in the form it runs in.
+    """
 
     def __init__(self) -> None:
         super().__init__()
         self.register_buffer("image_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("image_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.fused = False
+        self.output_dtype: torch.dtype | None = None
+        self.channels_last = False
 
     def forward(self, image: Tensor) -> Tensor:
-        return ((image / 255.0 - self.image_mean) / self.image_std).contiguous()
+        if self.fused:
+            dtype = self.output_dtype or torch.float32
+            return normalize_image(image, self.image_mean, self.image_std, dtype, self.channels_last)
+        out = ((image / 255.0 - self.image_mean) / self.image_std).contiguous()
+        if self.output_dtype is not None and out.dtype != self.output_dtype:
+            out = out.to(self.output_dtype)
+        if self.channels_last:
+            out = out.contiguous(memory_format=torch.channels_last)
+        return out
+
+    def extra_repr(self) -> str:
+        if not (self.fused or self.output_dtype or self.channels_last):
+            return ""
+        return f"fused={self.fused}, output_dtype={self.output_dtype}, channels_last={self.channels_last}"
 
 
 def check_input_size(left: Tensor, right: Tensor) -> None:
@@ -71,6 +116,16 @@ def check_input_size(left: Tensor, right: Tensor) -> None:
         raise ValueError(f"H and W must be multiples of 32 (got {h}×{w}); pad with las2.api.InputPadder")
 
 
+class _Pass(NamedTuple):
+    """What one pass of :meth:`LAS2._run` computes (features only when asked to keep them)."""
+
+    disparity: Tensor  # B×1×H×W, full-resolution px (context-upsampled)
+    quarter: Tensor  # B×1×h×w, soft-argmax at 1/4, in hypotheses (quarter-resolution px)
+    confidence: Tensor | None  # B×1×H×W in [0, 1], when asked for
+    features_left: list[Tensor] | None
+    features_right: list[Tensor] | None
+
+
 class LAS2(nn.Module):
     """A feed-forward LAS2 model (S, M or L).
 
@@ -81,6 +136,10 @@ class LAS2(nn.Module):
     - default: ``[disp_up, disp_bilinear]`` (the second is the 1/4 estimate resized bilinearly × 4).
     - ``kd_mode=True``: ``([disp_up, disp_bilinear], features_left, features_right)`` with feature lists
       [p2 (40 ch, 1/4), p3 (80, 1/8), p4 (160, 1/16), c5 (320, 1/32)].
+
+    Components (parameter-free, swappable; the module docstring lists them): ``normalize``, ``correlation``,
+    ``regression``, ``upsample``, ``batch_views``. ``correlation_backward`` (``"fused"`` or ``"autograd"``) is how
+    training differentiates the reference cost volume.
     """
 
     def __init__(self, config: LAS2Config) -> None:
@@ -91,18 +150,84 @@ class LAS2(nn.Module):
         self.fnet = FeatureNet()
         self.cost_agg = CostAggregation(config.blocks, config.mlp_ratio, in_channels=self.num_disp)
         self.refine_1, self.stem_2, self.refine_2, self.refine_3 = build_context_head()
-        # how training differentiates the cost volume: "fused" (las2.models.cost_volume) or "autograd"
-        self.correlation_backward = "fused"
+        self.correlation = Correlation()
+        self.regression = SoftArgmax()
+        self.upsample = ContextUpsampler()
+        self.batch_views = False  # run the feature net once on both views stacked as a batch of 2B
 
-    def _predict(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor, Tensor, list[Tensor], list[Tensor]]:
-        """(full-res disparity B×1×H×W, 1/4 disparity B×1×h×w, probabilities B×D×h×w, left and right features)."""
+    @property
+    def correlation_backward(self) -> str:
+        """How training differentiates the cost volume: ``"fused"`` (las2.models.cost_volume) or ``"autograd"``."""
+        return self.correlation.backward
+
+    @correlation_backward.setter
+    def correlation_backward(self, value: str) -> None:
+        self.correlation.backward = value
+
+    def use_inference_components(self, options: Any) -> None:
+        """Swap in the inference variants of the components, in place (the weights are not touched).
+
+        Called by :func:`las2.deploy.inference.optimize_for_inference` after its module transforms. Reads these
+        fields of ``options`` (an :class:`las2.deploy.inference.InferenceOptions`):
+
+        - ``fast_correlation``: ``"band"``, ``"inplace"``, ``"gather"`` or None (the reference volume);
+        - ``graph_ops``: loop-free export forms (:func:`~las2.models.upsampling.graph_disparity_regression`,
+          :func:`~las2.models.upsampling.graph_context_upsample`, the reference normaliser);
+        - ``fast_upsample``: the banded softmax + context upsampling (when not ``graph_ops``);
+        - ``batch_views``: one feature-net pass on both views;
+        - ``channels_last``: the normalised image and the cost volume in channels-last memory;
+        - ``precision``: ``"bf16"`` writes the normalised image in bfloat16 (the weights were cast already);
+          the regression, confidence and upsampling stay float32.
+        """
+        channels_last = bool(options.channels_last)
+        bf16 = options.precision == "bf16"
+        method = options.fast_correlation or "reference"
+        if method not in CORRELATION_METHODS:
+            raise ValueError(f"fast_correlation must be one of {CORRELATION_METHODS[1:]} or None, got {method!r}")
+        self.normalize.fused = not options.graph_ops
+        self.normalize.output_dtype = torch.bfloat16 if bf16 else None
+        self.normalize.channels_last = channels_last
+        self.correlation = Correlation(method, self.correlation.backward, channels_last)
+        self.regression = SoftArgmax("graph" if options.graph_ops else "float32")
+        if options.graph_ops:
+            self.upsample = ContextUpsampler("graph")
+        else:
+            self.upsample = ContextUpsampler("banded" if options.fast_upsample else "reference")
+        self.batch_views = bool(options.batch_views)
+
+    def _features(self, left_n: Tensor, right: Tensor, keep_right: bool) -> tuple[list[Tensor], list[Tensor]]:
+        """Feature lists of the normalised left image and of ``right`` (normalised here); without
+        ``keep_right`` only the right p2 is kept (its other levels and its normalised image are freed before
+        the left view runs)."""
+        if self.batch_views:
+            b = left_n.shape[0]
+            both = self.fnet(torch.cat([left_n, self.normalize(right)], dim=0))
+            feats_r = [f[b:] for f in (both if keep_right else both[:1])]
+            return [f[:b] for f in both], feats_r
+        feats_r = self.fnet(self.normalize(right))
+        if not keep_right:
+            feats_r = feats_r[:1]
+        return self.fnet(left_n), feats_r
+
+    def _run(self, left: Tensor, right: Tensor, keep_features: bool = False, confidence: bool = False) -> _Pass:
+        """The forward pass. Intermediates are dropped as soon as they are used (unless ``keep_features``)."""
         check_input_size(left, right)
         left_n = self.normalize(left)
-        feats_l, feats_r = self.fnet(left_n), self.fnet(self.normalize(right))
-        cost = correlation_volume(feats_l[0], feats_r[0], self.num_disp, self.correlation_backward)
-        disp, prob = disparity_regression(self.cost_agg(cost, feats_l))
-        weights = context_weights(self.refine_1, self.stem_2, self.refine_2, self.refine_3, feats_l[0], left_n)
-        return context_upsample(disp * 4.0, weights), disp, prob, feats_l, feats_r
+        feats_l, feats_r = self._features(left_n, right, keep_features)
+        cost = self.correlation(feats_l[0], feats_r[0], self.num_disp)
+        if not keep_features:
+            feats_r = None
+        logits = self.cost_agg(cost, feats_l)
+        del cost
+        disp, prob = self.regression(logits)
+        del logits
+        conf = confidence_map(prob, disp, left.shape[-2:]) if confidence else None
+        del prob
+        weight_logits = self.refine_3(self.refine_2(self.refine_1(feats_l[0]), self.stem_2(left_n)))
+        del left_n
+        if not keep_features:
+            feats_l = None
+        return _Pass(self.upsample(disp * 4.0, weight_logits), disp, conf, feats_l, feats_r)
 
     def forward(
         self,
@@ -115,13 +240,13 @@ class LAS2(nn.Module):
     ) -> Tensor | list[Tensor] | tuple[list[Tensor], list[Tensor], list[Tensor]]:
         if max_disp // 4 != self.num_disp:
             raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
-        disp_up, disp, _, feats_l, feats_r = self._predict(left, right)
+        out = self._run(left, right, keep_features=kd_mode and not test_mode)
         if test_mode:
-            return disp_up
-        disp_bilinear = F.interpolate(disp, size=left.shape[-2:], mode="bilinear", align_corners=False) * 4.0
-        predictions = [disp_up, disp_bilinear]
+            return out.disparity
+        disp_bilinear = F.interpolate(out.quarter, size=left.shape[-2:], mode="bilinear", align_corners=False) * 4.0
+        predictions = [out.disparity, disp_bilinear]
         if kd_mode:
-            return predictions, feats_l, feats_r
+            return predictions, out.features_left, out.features_right
         return predictions
 
     @torch.no_grad()
@@ -132,8 +257,8 @@ class LAS2(nn.Module):
         Confidence is :func:`las2.models.confidence.confidence_map` of the 1/4 cost-volume softmax: exp(−σ) of its
         spread σ (in hypotheses), smoothed and resized bilinearly to full resolution.
         """
-        disp_up, disp, prob, _, _ = self._predict(left, right)
-        return disp_up, confidence_map(prob, disp, left.shape[-2:])
+        out = self._run(left, right, confidence=True)
+        return out.disparity, out.confidence
 
 
 LAS2_S = LAS2Config("las2-s", (1, 2, 4), 4.0)

@@ -1,4 +1,17 @@
-"""Disparity regression at 1/4 resolution and learned 3×3 context upsampling to full resolution."""
+"""Disparity regression at 1/4 resolution and learned 3×3 context upsampling to full resolution.
+
+Beside the reference functions (:func:`disparity_regression`, :func:`context_upsample`) sit their variants and
+the two swappable components of :class:`las2.models.las2.LAS2` that choose between them:
+
+- :class:`SoftArgmax` (``mode``): ``"reference"`` :func:`disparity_regression`; ``"float32"`` the same on float32
+  contiguous logits (for bf16 / channels-last networks); ``"graph"`` :func:`graph_disparity_regression`
+  (explicit channel softmax, integer ``arange``: the ONNX export's).
+- :class:`ContextUpsampler` (``mode``): ``"reference"`` softmax over the 9 logits then :func:`context_upsample`;
+  ``"banded"`` :func:`softmax_context_upsample` (in bands of rows: less memory, faster on CPU); ``"graph"``
+  :func:`graph_context_upsample` (loop-free, explicit softmax: the ONNX export's).
+
+All variants give the reference values up to float rounding (``tests/models/test_cost_volume.py``).
+"""
 
 from __future__ import annotations
 
@@ -46,6 +59,121 @@ def context_upsample(disparity: Tensor, weights: Tensor) -> Tensor:
     return out.reshape(b, 1, big_h, big_w)
 
 
+def softmax_channels(x: Tensor) -> Tensor:
+    """Softmax over dim 1 written as max-shift, exp and sum (what ``torch.softmax`` computes, within 1 ulp).
+
+    In ONNX this is ReduceMax / Sub / Exp / ReduceSum / Div over the channel axis, which onnxruntime runs far
+    faster than its Softmax on a non-last axis (that one transposes the tensor twice).
+    """
+    shifted = x - x.amax(dim=1, keepdim=True)
+    e = torch.exp(shifted)
+    return e / e.sum(dim=1, keepdim=True)
+
+
+def graph_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
+    """Soft-argmax disparity and the probabilities from B×D×h×w logits, with an integer ``arange``.
+
+    Same values as ``las2.models.upsampling.disparity_regression`` with the softmax of
+    :func:`softmax_channels`; the hypothesis values are an int64 range cast to the logits' dtype, so a float16
+    graph stays valid ONNX. Returns (disparity B×1×h×w in quarter-resolution pixels, probabilities B×D×h×w).
+    """
+    prob = softmax_channels(logits)
+    values = torch.arange(logits.shape[1], device=logits.device).to(prob.dtype).view(1, -1, 1, 1)
+    return torch.sum(prob * values, dim=1, keepdim=True), prob
+
+
+def softmax_context_upsample(disparity: Tensor, logits: Tensor, rows_per_chunk: int = 16) -> Tensor:
+    """softmax(logits over 9) then 3×3 context upsampling of ``disparity``, in bands of rows.
+
+    out[Y, X] = Σ_{k=3i+j} softmax(logits)[k, Y, X] · q[⌊Y/s⌋ + i − 1, ⌊X/s⌋ + j − 1] (outside = 0).
+
+    The logits are processed ``rows_per_chunk`` low-resolution rows at a time, each band brought to plain
+    (NCHW) layout — a softmax over the channel axis is several times slower on channels-last memory — so the
+    full-resolution softmax and product (each 9×H×W floats) are never materialised at once.
+
+    Args:
+        disparity: B×1×h×w map q in output units (4 × quarter-resolution disparity = pixels).
+        logits: B×9×(s·h)×(s·w) pre-softmax weights, any memory format.
+        rows_per_chunk: low-resolution rows per band.
+    Returns:
+        B×1×(s·h)×(s·w) float32, contiguous.
+    """
+    b, _, h, w = disparity.shape
+    big_h, big_w = logits.shape[-2:]
+    sy, sx = big_h // h, big_w // w
+    padded = F.pad(disparity.float(), (1, 1, 1, 1))
+    # B×9×h×w neighbours, k = 3i + j, built from nine shifted slices.
+    neighbours = torch.stack([padded[:, 0, i : i + h, j : j + w] for i in range(3) for j in range(3)], dim=1)
+    out = torch.empty(b, h, sy, w, sx, dtype=torch.float32, device=disparity.device)
+    for y0 in range(0, h, rows_per_chunk):
+        y1 = min(h, y0 + rows_per_chunk)
+        rows = y1 - y0
+        band = logits[:, :, y0 * sy : y1 * sy].float().contiguous()  # plain layout, one band at a time
+        weights = torch.softmax(band, dim=1).view(b, 9, rows, sy, w, sx)
+        weights.mul_(neighbours[:, :, y0:y1].view(b, 9, rows, 1, w, 1))
+        torch.sum(weights, dim=1, out=out[:, y0:y1])
+    return out.view(b, 1, big_h, big_w)
+
+
+def graph_context_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
+    """:func:`softmax_context_upsample` without the Python loop over bands (for export; same values)."""
+    b, _, h, w = disparity.shape
+    big_h, big_w = logits.shape[-2:]
+    sy, sx = big_h // h, big_w // w
+    padded = F.pad(disparity.float(), (1, 1, 1, 1))
+    neighbours = torch.cat([padded[:, :, i : i + h, j : j + w] for i in range(3) for j in range(3)], dim=1)
+    weights = softmax_channels(logits.float()).reshape(b, 9, h, sy, w, sx)
+    out = (weights * neighbours.reshape(b, 9, h, 1, w, 1)).sum(dim=1)
+    return out.reshape(b, 1, big_h, big_w)
+
+
+class SoftArgmax(nn.Module):
+    """Regression component: B×D×h×w logits → (disparity B×1×h×w in quarter-resolution pixels, probabilities
+    B×D×h×w). ``mode``: ``"reference"``, ``"float32"`` or ``"graph"`` (module docstring). No parameters."""
+
+    MODES = ("reference", "float32", "graph")
+
+    def __init__(self, mode: str = "reference") -> None:
+        super().__init__()
+        if mode not in self.MODES:
+            raise ValueError(f"regression mode must be one of {self.MODES}, got {mode!r}")
+        self.mode = mode
+
+    def forward(self, logits: Tensor) -> tuple[Tensor, Tensor]:
+        if self.mode == "graph":
+            return graph_disparity_regression(logits.float())
+        if self.mode == "float32":
+            return disparity_regression(logits.float().contiguous())
+        return disparity_regression(logits)
+
+    def extra_repr(self) -> str:
+        return f"mode={self.mode!r}"
+
+
+class ContextUpsampler(nn.Module):
+    """Upsampling component: (disparity B×1×h×w in output units, pre-softmax logits B×9×(s·h)×(s·w)) →
+    float32 B×1×(s·h)×(s·w). ``mode``: ``"reference"``, ``"banded"`` or ``"graph"`` (module docstring). No
+    parameters."""
+
+    MODES = ("reference", "banded", "graph")
+
+    def __init__(self, mode: str = "reference") -> None:
+        super().__init__()
+        if mode not in self.MODES:
+            raise ValueError(f"upsampling mode must be one of {self.MODES}, got {mode!r}")
+        self.mode = mode
+
+    def forward(self, disparity: Tensor, logits: Tensor) -> Tensor:
+        if self.mode == "graph":
+            return graph_context_upsample(disparity, logits)
+        if self.mode == "banded":
+            return softmax_context_upsample(disparity, logits)
+        return context_upsample(disparity, torch.softmax(logits, dim=1).float())
+
+    def extra_repr(self) -> str:
+        return f"mode={self.mode!r}"
+
+
 def build_context_head() -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:
     """Create (refine_1, stem_2, refine_2, refine_3) of the S/M/L upsampling head."""
     refine_1 = nn.Sequential(
@@ -59,18 +187,3 @@ def build_context_head() -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:
     refine_2 = FPNLayer(40, 16)
     refine_3 = ConvNormAct(nn.ConvTranspose2d(16, 9, 4, 2, 1, bias=False))
     return refine_1, stem_2, refine_2, refine_3
-
-
-def context_weights(
-    refine_1: nn.Module,
-    stem_2: nn.Module,
-    refine_2: nn.Module,
-    refine_3: nn.Module,
-    left_p2: Tensor,
-    left_image: Tensor,
-) -> Tensor:
-    """Upsampling weights B×9×H×W (float32, softmax over 9) from p2 (B×40×H/4×W/4) and the normalized image."""
-    r1 = refine_1(left_p2)
-    s2 = stem_2(left_image)
-    logits = refine_3(refine_2(r1, s2))
-    return torch.softmax(logits, dim=1).float()
