@@ -16,8 +16,9 @@ from las2.deploy.inference import InferenceOptions, optimize_for_inference
         {"fast_correlation": "inplace"},
         {"gemm_blocks": False, "fast_norm": False},
         {"fast_correlation": None, "fast_upsample": False},
+        {"batch_views": True},
     ],
-    ids=["all", "nchw", "corr-inplace", "no-gemm", "model-ops"],
+    ids=["all", "nchw", "corr-inplace", "no-gemm", "model-ops", "batch-views"],
 )
 def test_optimized_s_reproduces_reference(reference_s, overrides):
     model, vectors = reference_s
@@ -105,3 +106,45 @@ def test_numpy_inputs_are_a_clear_type_error(model_s, variant):
         fast.infer(left, torch.from_numpy(right))
     disp, conf = fast.infer(torch.from_numpy(left), torch.from_numpy(right))  # the documented conversion
     assert disp.shape == conf.shape == (1, 1, 64, 128)
+
+
+def test_optimized_model_runs_the_models_own_forward(model_s):
+    """One forward: the inference copy calls the wrapped LAS2's forward, with the fast components swapped in."""
+    fast = optimize_for_inference(model_s)
+    net = fast.model
+    assert (net.correlation.method, net.regression.mode, net.upsample.mode) == ("band", "float32", "banded")
+    assert net.normalize.fused and net.correlation.channels_last
+    calls = []
+    net.register_forward_hook(lambda module, args, output: calls.append(output.shape))
+    left, right = torch.rand(1, 3, 64, 256) * 255, torch.rand(1, 3, 64, 256) * 255
+    with torch.inference_mode():
+        fast(left, right)
+    assert calls == [(1, 1, 64, 256)]
+    assert not hasattr(fast, "_feed_forward")
+    with pytest.raises(ValueError, match="iters applies to iterative models only"):
+        fast.infer(left, right, iters=2)
+
+
+def test_architecture_without_components_gets_generic_transforms_and_one_warning():
+    """A third architecture: --optimize gives the generic module transforms and one clear warning."""
+    import warnings
+
+    from las2.deploy.inference import GenericOptimizationWarning
+    from las2.train.tiny_model import TinyStereoNet
+
+    torch.manual_seed(0)
+    model = TinyStereoNet().eval()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fast = optimize_for_inference(model)
+    assert [type(w.message) for w in caught] == [GenericOptimizationWarning]
+    assert "TinyStereoNet defines no use_inference_components" in str(caught[0].message)
+    left = torch.rand(1, 3, 64, 128) * 255
+    right = torch.roll(left, -3, dims=-1)
+    with torch.inference_mode():
+        ref = model(left, right, test_mode=True)
+        disp = fast(left, right)
+    assert disp.shape == ref.shape
+    assert (disp - ref).abs().max().item() <= 1e-3
+    with pytest.raises(TypeError, match="TinyStereoNet has no infer"):
+        fast.infer(left, right)

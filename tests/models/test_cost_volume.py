@@ -1,11 +1,21 @@
-"""The correlation volume's hand-written backward against autograd through the plain operations."""
+"""The correlation volume's hand-written backward against autograd through the plain operations, and the
+correlation component's variants against the reference volume."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from las2.models.cost_volume import correlation_volume
+from las2.models.cost_volume import (
+    CORRELATION_METHODS,
+    Correlation,
+    correlation_band,
+    correlation_gather,
+    correlation_inplace,
+    correlation_volume,
+)
+
+CL = torch.channels_last
 
 
 def _grads(backward: str, left: torch.Tensor, right: torch.Tensor, grad: torch.Tensor, num_disp: int):
@@ -56,3 +66,41 @@ def test_no_graph_without_grad() -> None:
     assert out.grad_fn is None and out.shape == (1, 3, 2, 8)
     with pytest.raises(ValueError, match="backward"):
         correlation_volume(left, right, 3, backward="nope")
+
+
+@pytest.mark.parametrize("fn", [correlation_band, correlation_inplace, correlation_gather])
+@pytest.mark.parametrize("shape", [(2, 8, 5, 64), (1, 40, 6, 20)], ids=["w>D", "w<D"])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_correlation_variants_match_reference(fn, shape, channels_last):
+    torch.manual_seed(0)
+    left, right = torch.randn(shape), torch.randn(shape)
+    expected = correlation_volume(left, right, 48)
+    if channels_last:
+        left, right = left.contiguous(memory_format=CL), right.contiguous(memory_format=CL)
+    out = fn(left, right, 48)
+    assert out.shape == expected.shape
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-5)
+    # zero where x < d, as in the model
+    assert out[:, 10, :, :10].abs().max() == 0
+
+
+@pytest.mark.parametrize("method", CORRELATION_METHODS)
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_correlation_component_methods(method, channels_last):
+    torch.manual_seed(0)
+    left, right = torch.randn(1, 16, 3, 40), torch.randn(1, 16, 3, 40)
+    component = Correlation(method, channels_last=channels_last)
+    out = component(left, right, 12)
+    expected = correlation_volume(left, right, 12)
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-5)
+    fmt = CL if channels_last else torch.contiguous_format
+    assert out.is_contiguous(memory_format=fmt)
+    if method == "reference" and not channels_last:
+        assert torch.equal(out, expected)
+    assert not list(component.parameters()) and not component.state_dict()
+    assert method in repr(component)
+
+
+def test_correlation_component_checks_its_method():
+    with pytest.raises(ValueError, match="correlation method"):
+        Correlation("unfold")

@@ -146,3 +146,59 @@ def test_output_range_and_max_disp_check() -> None:
     assert out.min() >= 0 and out.max() <= 4 * 47 + 1e-4
     with pytest.raises(ValueError, match="max_disp"):
         model(x, x, max_disp=256, test_mode=True)
+
+
+def test_components_default_to_reference_and_hold_no_state() -> None:
+    from las2.deploy.inference import InferenceOptions
+
+    model = las2.create_model("las2-s")
+    assert model.correlation.method == "reference" and model.correlation_backward == "fused"
+    assert model.regression.mode == "reference" and model.upsample.mode == "reference"
+    assert not model.normalize.fused and not model.batch_views
+    keys = list(model.state_dict())
+    model.use_inference_components(InferenceOptions(batch_views=True))
+    assert model.correlation.method == "band" and model.upsample.mode == "banded" and model.batch_views
+    assert list(model.state_dict()) == keys  # swapping components never changes the checkpoint format
+    model.load_state_dict(las2.create_model("las2-s").state_dict(), strict=True)
+
+
+def test_correlation_backward_reaches_the_component() -> None:
+    """``correlation_backward`` (set by benchmarks/train_step.py) selects the component's backward."""
+    torch.manual_seed(0)
+    model = las2.create_model("las2-s").train()
+    left = torch.rand(1, 3, 64, 256) * 255
+    right = torch.roll(left, -4, dims=-1)
+    weight = next(iter(model.fnet.parameters()))
+    grads = {}
+    for backward in ("fused", "autograd"):
+        model.zero_grad()
+        model.correlation_backward = backward
+        assert model.correlation.backward == backward
+        preds = model(left, right)
+        (preds[0].mean() + preds[1].mean()).backward()
+        grads[backward] = weight.grad.clone()
+    assert grads["fused"].abs().max() > 0
+    torch.testing.assert_close(grads["fused"], grads["autograd"], rtol=1e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"batch_views": True}, {"graph_ops": True, "fast_correlation": "gather"}, {"channels_last": False}],
+    ids=["fast", "batch-views", "graph", "nchw"],
+)
+def test_inference_components_on_the_plain_model_match_reference(reference_s, overrides) -> None:
+    """The components alone (no module transforms): the same forward gives the reference outputs."""
+    import copy
+
+    from las2.deploy.inference import InferenceOptions
+
+    model, v = reference_s
+    left, right = v["left"].float()[..., :128, :320], v["right"].float()[..., :128, :320]
+    with torch.no_grad():
+        ref_d, ref_c = model.infer(left, right)
+        swapped = copy.deepcopy(model)
+        swapped.use_inference_components(InferenceOptions(**overrides))
+        d, c = swapped.infer(left, right)
+        assert torch.equal(d, swapped(left, right, test_mode=True))
+    assert (d - ref_d).abs().max().item() <= 1e-3
+    assert (c - ref_c).abs().max().item() <= 1e-4

@@ -1,0 +1,78 @@
+"""The regression and context-upsampling variants (components of LAS2-S/M/L) against their references."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from las2.models.upsampling import (
+    ContextUpsampler,
+    SoftArgmax,
+    context_upsample,
+    disparity_regression,
+    graph_context_upsample,
+    graph_disparity_regression,
+    softmax_context_upsample,
+)
+
+CL = torch.channels_last
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("rows", [1, 3, 16])
+def test_softmax_context_upsample_matches_reference(channels_last, rows):
+    torch.manual_seed(0)
+    disparity = torch.rand(2, 1, 7, 9) * 150
+    logits = torch.randn(2, 9, 28, 36) * 3
+    expected = context_upsample(disparity, torch.softmax(logits, dim=1))
+    if channels_last:
+        logits = logits.contiguous(memory_format=CL)
+    out = softmax_context_upsample(disparity, logits, rows_per_chunk=rows)
+    torch.testing.assert_close(out, expected, rtol=1e-6, atol=1e-4)
+
+
+def test_graph_forms_match_reference():
+    torch.manual_seed(0)
+    disparity = torch.rand(1, 1, 5, 6) * 100
+    logits = torch.randn(1, 9, 20, 24) * 3
+    expected = context_upsample(disparity, torch.softmax(logits, dim=1))
+    torch.testing.assert_close(graph_context_upsample(disparity, logits), expected, rtol=1e-6, atol=1e-4)
+    cost = torch.randn(2, 48, 5, 6) * 4
+    ref_d, ref_p = disparity_regression(cost)
+    d, p = graph_disparity_regression(cost)
+    torch.testing.assert_close(d, ref_d, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("mode", ContextUpsampler.MODES)
+def test_upsampler_modes(mode):
+    torch.manual_seed(1)
+    disparity = torch.rand(1, 1, 4, 5) * 100
+    logits = torch.randn(1, 9, 16, 20).contiguous(memory_format=CL)
+    expected = context_upsample(disparity, torch.softmax(logits, dim=1).float())
+    out = ContextUpsampler(mode)(disparity, logits)
+    assert out.dtype == torch.float32 and out.shape == (1, 1, 16, 20)
+    torch.testing.assert_close(out, expected, rtol=1e-6, atol=1e-4)
+    if mode == "reference":
+        assert torch.equal(out, expected)
+
+
+@pytest.mark.parametrize("mode", SoftArgmax.MODES)
+def test_soft_argmax_modes(mode):
+    torch.manual_seed(2)
+    logits = (torch.randn(1, 48, 3, 4) * 4).bfloat16().contiguous(memory_format=CL)
+    ref_d, ref_p = disparity_regression(logits.float())
+    d, p = SoftArgmax(mode)(logits)
+    if mode == "reference":  # the model's own: runs in the logits' dtype
+        assert d.dtype == torch.bfloat16
+        return
+    assert d.dtype == p.dtype == torch.float32 and d.shape == (1, 1, 3, 4)
+    torch.testing.assert_close(d, ref_d, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
+
+
+def test_components_check_their_mode():
+    with pytest.raises(ValueError, match="upsampling mode"):
+        ContextUpsampler("bicubic")
+    with pytest.raises(ValueError, match="regression mode"):
+        SoftArgmax("argmax")
