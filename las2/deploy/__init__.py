@@ -5,10 +5,11 @@ Modules (import them directly; nothing here is imported by ``import las2``):
 - :mod:`las2.deploy.onnx`: :func:`~las2.deploy.onnx.export_onnx`, :func:`~las2.deploy.onnx.check_onnx`,
   :class:`~las2.deploy.onnx.OnnxMatcher` (the ``las2 export`` and ``las2 predict --onnx`` back end).
 - :mod:`las2.deploy.inference`: :func:`~las2.deploy.inference.optimize_for_inference`, an inference-only copy
-  of a trained model (BatchNorm folded, GEMM FasterNet blocks, channels-last, faster cost volume and
-  upsampling).
-- :mod:`las2.deploy.fuse`: BatchNorm folding. :mod:`las2.deploy.blocks`, :mod:`las2.deploy.fast_ops`: the
-  inference building blocks.
+  of a trained model (BatchNorm folded, GEMM FasterNet blocks, channels-last; for S/M/L the model's faster cost
+  volume and upsampling components), which runs the model's own forward.
+- :mod:`las2.deploy.fuse`: BatchNorm folding. :mod:`las2.deploy.blocks`: the inference building blocks.
+  :mod:`las2.deploy.fast_ops`: re-exports of the S/M/L fast and export functions, which live in
+  :mod:`las2.models`.
 - :mod:`las2.deploy.runtime`: threads, bf16/fp16 autocast, ``torch.compile``, strict fp32 on CUDA.
 - :mod:`las2.deploy.sample`: a real stereo pair at any size (embedded, offline) for checks.
 
