@@ -197,13 +197,21 @@ class LAS2(nn.Module):
 
     def _features(self, left_n: Tensor, right: Tensor, keep_right: bool) -> tuple[list[Tensor], list[Tensor]]:
         """Feature lists of the normalised left image and of ``right`` (normalised here); without
-        ``keep_right`` only the right p2 is kept (its other levels and its normalised image are freed before
-        the left view runs)."""
-        if self.batch_views:
+        ``keep_right`` only the right p2 is kept.
+
+        In training the left view runs first (the order in which BatchNorm updates its running statistics).
+        Otherwise the right view runs first, so that its other levels and its normalised image are freed
+        before the left view runs (the outputs do not depend on the order in eval mode).
+        """
+        if self.batch_views:  # inference option: in training BatchNorm would see one batch of 2B
             b = left_n.shape[0]
             both = self.fnet(torch.cat([left_n, self.normalize(right)], dim=0))
             feats_r = [f[b:] for f in (both if keep_right else both[:1])]
             return [f[:b] for f in both], feats_r
+        if self.training:
+            feats_l = self.fnet(left_n)
+            feats_r = self.fnet(self.normalize(right))
+            return feats_l, feats_r if keep_right else feats_r[:1]
         feats_r = self.fnet(self.normalize(right))
         if not keep_right:
             feats_r = feats_r[:1]

@@ -202,3 +202,21 @@ def test_inference_components_on_the_plain_model_match_reference(reference_s, ov
         assert torch.equal(d, swapped(left, right, test_mode=True))
     assert (d - ref_d).abs().max().item() <= 1e-3
     assert (c - ref_c).abs().max().item() <= 1e-4
+
+
+def test_training_updates_batchnorm_statistics_left_view_first() -> None:
+    """The training pass keeps the official order (left, then right) of BatchNorm running-statistic updates."""
+    import copy
+
+    torch.manual_seed(0)
+    model = las2.create_model("las2-s").train()
+    manual = copy.deepcopy(model)
+    left, right = torch.rand(1, 3, 64, 128) * 255, torch.rand(1, 3, 64, 128) * 255
+    with torch.no_grad():
+        model(left, right, kd_mode=True)
+        manual.fnet(manual.normalize(left))
+        manual.fnet(manual.normalize(right))
+    stats = [(k, v) for k, v in model.fnet.state_dict().items() if "running" in k]
+    assert stats
+    for key, value in stats:
+        assert torch.equal(value, manual.fnet.state_dict()[key]), key
