@@ -1,36 +1,42 @@
-"""LAS2-H inference on the CPU with fewer memory passes: the same function as ``LAS2H.forward(test_mode=True)``.
+"""LAS2-H's CPU-inference components that depend on the oneDNN runtime (no forward of their own).
 
-:class:`FastHRunner` is built from a trained :class:`las2.models.las2_h.LAS2H` whose modules
-:func:`las2.deploy.inference.transform_modules` has already transformed (BatchNorm folded, GEMM FasterNet
-blocks, channels-last). It re-implements the test-mode pass:
+:meth:`las2.models.las2_h.LAS2H.use_inference_components` swaps these into an inference copy of LAS2-H
+(``InferenceOptions(fast_h=True, channels_last=True)``, the ``--optimize`` default) after
+:func:`las2.deploy.inference.transform_modules` (BatchNorm folded, GEMM FasterNet blocks, channels-last); the
+pass is LAS2H's own forward. The model-maths components it is used with live beside the reference:
+:class:`las2.models.lookup.PixelRowEncoding` (per-pixel group-wise volume, pooled-right all-pairs level, lookup
+as pixel rows) and :class:`las2.models.update.MergedGateUpdateBlock` (merged GRU gates, hoisted context
+convolution), which :class:`FusedUpdateBlock` runs through under autocast.
+
+:class:`FusedUpdateBlock`, a weight transform of :class:`las2.models.update.UpdateBlock`:
 
 - convolutions followed by ReLU / sigmoid / tanh run as one oneDNN primitive with the activation fused
   (:class:`ConvAct`, ``torch.ops.mkldnn._convolution_pointwise``), where this torch build has it;
 - the two ConvGRUs read the same ``hx``: each GRU's z and r convolutions are one convolution with twice the
   output channels;
 - the context input ``inp`` is the same at every iteration: its part of the first GRU convolution is computed
-  once per pass and added inside the primitive to the part of ``[m | δ]``;
+  once per pass (:meth:`FusedUpdateBlock.context`) and added inside the primitive to the part of ``[m | δ]``;
 - channel concatenations are written into reused pixel-row buffers: ``[m | δ]``, ``[x | h]`` and then
   ``[x | r ⊙ h]`` (the q-convolutions' input channels are reordered to match), so no ``torch.cat`` copies
   whole volumes at every iteration; GRU updates are single ``lerp`` passes;
-- the 162 lookup channels are gathered as pixel rows that feed the first 1×1 convolution (a GEMM) without
-  a layout copy; the motion encoder's 1×1 convolution over ``[c | e]`` is two GEMMs into one output;
-- the group-wise volume is built directly in the per-pixel B×h×w×G×D layout the lookup samples (no permuted
-  copy), and its group mean is already the channels-last aggregation input;
-- the pooled all-pairs level is ``left · pool(right)`` (pairs of right columns averaged before the
-  product), equal in exact arithmetic to pooling the full-resolution all-pairs volume;
-- the mask head and the upsampling run for the last iteration only.
+- the 162 lookup channels arrive as pixel rows that feed the first 1×1 convolution (a GEMM) without a layout
+  copy; the motion encoder's 1×1 convolution over ``[c | e]`` is two GEMMs into one output;
+- the mask head runs only when the pass asks for it (the last iteration).
 
 Outputs equal the original model's to float rounding (tested ≤ 1e-3 px against the reference vectors).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.deploy.blocks import as_rows, from_rows
+from las2.models.update import MergedGateUpdateBlock
+from las2.models.upsampling import disparity_regression
 
 _ACTIVATIONS = {"relu": torch.relu, "sigmoid": torch.sigmoid, "tanh": torch.tanh, "none": lambda x: x}
 
@@ -117,12 +123,28 @@ def _swap_input_halves(weight: Tensor, first: int) -> Tensor:
     return torch.cat([weight[:, first:], weight[:, :first]], dim=1)
 
 
-class FastUpdateStep(nn.Module):
-    """One LAS2-H refinement step from a trained :class:`las2.models.update.UpdateBlock` (transformed).
+@dataclass
+class _FusedContext:
+    """Per-pass state of :class:`FusedUpdateBlock`: inp's conv0 share and the two reused row buffers."""
 
-    ``forward(h, lookup_rows, disparity, att, need_mask)`` → (h', mask μ or None, Δ). ``h`` B×64×h×w
-    (channels-last), ``lookup_rows`` (B·h·w)×162 pixel rows, ``disparity`` B×1×h×w, ``att`` B×1×h×w.
-    Call :meth:`start` with the context input ``inp`` (B×64×h×w) once per pass first.
+    inp_part: Tensor  # B×128×h×w (channels-last), with conv0's bias
+    x_rows: Tensor  # (B·h·w)×64 rows [m | δ]
+    u_rows: Tensor  # (B·h·w)×192 rows [x | h], then [x | r ⊙ h]
+    shape: tuple[int, int, int]  # (B, h, w)
+
+
+class FusedUpdateBlock(nn.Module):
+    """One LAS2-H refinement step from a trained :class:`las2.models.update.UpdateBlock` (transformed), fused.
+
+    Same contract as the block: ``context = block.context(inp)`` once per pass (inp B×64×h×w), then
+    ``forward(h, context, lookup, disparity, att, need_mask)`` → (h', mask μ or None, Δ) per iteration. ``h``
+    B×64×h×w, ``lookup`` (B·h·w)×162 pixel rows (:class:`las2.models.lookup.PixelRowVolume`; a B×162×h×w map
+    is accepted too), ``disparity`` and ``att`` B×1×h×w. The weights run in their own dtype (float32, or
+    bfloat16 after a bf16 weight cast); the lookup is cast to it.
+
+    Under autocast (its GEMMs write into buffers of a fixed dtype) and off the CPU the pass goes through
+    :class:`las2.models.update.MergedGateUpdateBlock` built from the same block instead (plain operations,
+    autocast applies).
     """
 
     def __init__(self, block: nn.Module) -> None:
@@ -167,39 +189,54 @@ class FastUpdateStep(nn.Module):
         self.head_out = seq[4]
         self.mask1 = ConvAct(_conv_of(block.mask[0]), "relu")
         self.mask2 = ConvAct(_conv_of(block.mask[2]), "relu")
-        self._x_rows: Tensor | None = None
-        self._u_rows: Tensor | None = None
+        self.compute_dtype = self.conv1.weight.dtype
+        self.plain = MergedGateUpdateBlock(block)
 
-    def start(self, inp: Tensor) -> None:
-        """Allocate this pass's row buffers and convolve the constant context input ``inp`` once."""
+    def context(self, inp: Tensor) -> _FusedContext | Tensor:
+        """This pass's row buffers and the constant context input's share of the first GRU convolution.
+
+        Under autocast or off the CPU: :meth:`MergedGateUpdateBlock.context` (the pass then runs that block).
+        """
+        if inp.device.type != "cpu" or torch.is_autocast_enabled(inp.device.type):
+            return self.plain.context(inp)
         b, c, h, w = inp.shape
         if c != self.inp_ch:
             raise ValueError(f"inp has {c} channels, the update block expects {self.inp_ch}")
         n = b * h * w
-        self._shape = (b, h, w)
-        self._inp_part = self.conv0_inp(inp.contiguous(memory_format=torch.channels_last))
+        inp_part = self.conv0_inp(inp.contiguous(memory_format=torch.channels_last))
         x_ch = self.conv0_motion.weight.shape[0]
-        self._x_rows = inp.new_empty(n, self.conv0_motion.weight.shape[1])  # [m | δ]
-        self._u_rows = inp.new_empty(n, x_ch + self.hidden)
+        x_rows = inp.new_empty(n, self.conv0_motion.weight.shape[1])  # [m | δ]
+        u_rows = inp.new_empty(n, x_ch + self.hidden)
+        return _FusedContext(inp_part, x_rows, u_rows, (b, h, w))
 
     def forward(
-        self, h: Tensor, lookup_rows: Tensor, disparity: Tensor, att: Tensor, need_mask: bool
+        self,
+        h: Tensor,
+        context: _FusedContext | Tensor,
+        lookup: Tensor,
+        disparity: Tensor,
+        att: Tensor,
+        need_mask: bool = True,
     ) -> tuple[Tensor, Tensor | None, Tensor]:
-        if self._x_rows is None or self._u_rows is None:
-            raise RuntimeError("call start(inp) before the first step")
-        b, hh, ww = self._shape
+        if not isinstance(context, _FusedContext):
+            if lookup.dim() == 2:
+                lookup = from_rows(lookup, disparity.shape[0], *disparity.shape[-2:])
+            return self.plain(h, context, lookup, disparity, att, need_mask)
+        lookup_rows = (as_rows(lookup) if lookup.dim() == 4 else lookup).to(self.compute_dtype)
+        h = h.contiguous(memory_format=torch.channels_last)
+        b, hh, ww = context.shape
         hidden = self.hidden
         # motion encoder: c = ReLU(convc2(ReLU(convc1 F))), e = ReLU(convd2(ReLU(convd1 δ))), m = ReLU(conv[c|e])
         c = torch.addmm(self.c1_b, lookup_rows, self.c1_w).relu_()
         c = self.convc2(from_rows(c, b, hh, ww))
         e = self.convd2(self.convd1(disparity.to(h.dtype, memory_format=torch.channels_last)))
-        x_rows = self._x_rows
+        x_rows = context.x_rows
         torch.addmm(self.m_b, as_rows(c), self.m_w_c, out=x_rows[:, :-1])
         x_rows[:, :-1].addmm_(as_rows(e), self.m_w_e).relu_()
         x_rows[:, -1:].copy_(disparity.reshape(-1, 1))
-        x = self.conv0_motion(from_rows(x_rows, b, hh, ww), add=self._inp_part)
+        x = self.conv0_motion(from_rows(x_rows, b, hh, ww), add=context.inp_part)
         # selective ConvGRU on U = [x | h], then [x | r⊙h]
-        u_rows = self._u_rows
+        u_rows = context.u_rows
         x_ch = u_rows.shape[1] - hidden
         h_rows = as_rows(h)
         u_rows[:, :x_ch].copy_(as_rows(x))
@@ -223,102 +260,7 @@ class FastUpdateStep(nn.Module):
         return h_new, mask, delta
 
 
-def groupwise_volume_pixels(left: Tensor, right: Tensor, num_disp: int, num_groups: int) -> Tensor:
-    """The group-wise correlation volume laid out per pixel: B×h×w×G×D (D last).
-
-    V[b, y, x, g, d] = mean_{c in group g} left[b, c, y, x] · right[b, c, y, x − d] for x ≥ d, else 0 — the
-    values of :func:`las2.models.cost_volume.groupwise_correlation` (B×G×D×h×w) in the layout the lookup reads
-    (``V.reshape(B·h·w, G, 1, D)`` is a view) and whose mean over G is the aggregation input in channels-last
-    layout. Inputs B×C×h×w, fastest channels-last (then B×h×w×C is a view).
-    """
-    b, c, h, w = left.shape
-    per_group = c // num_groups
-    left_px, right_px = left.permute(0, 2, 3, 1), right.permute(0, 2, 3, 1)  # B×h×w×C
-    volume = left.new_zeros(b, h, w, num_groups, num_disp)
-    for d in range(min(num_disp, w)):
-        product = left_px[:, :, d:] * right_px[:, :, : w - d]
-        volume[:, :, d:, :, d] = product.view(b, h, w - d, num_groups, per_group).mean(dim=-1)
-    return volume
-
-
-class FastHRunner(nn.Module):
-    """Test-mode LAS2-H pass on transformed modules: ``run(left, right, iters)`` →
-    (full-res disparity B×1×H×W px, initial quarter disparity B×1×h×w, its softmax B×D×h×w).
-
-    ``model``: a :class:`las2.models.las2_h.LAS2H` after :func:`las2.deploy.inference.transform_modules`
-    (it is referenced, not copied).
-    """
-
-    def __init__(self, model: nn.Module) -> None:
-        super().__init__()
-        self.model = model
-        self.step = FastUpdateStep(model.update_block)
-        # float32, or bfloat16 when transform_modules cast the weights (precision="bf16"); the disparity,
-        # the lookup volumes and the final upsampling stay float32.
-        self.compute_dtype = model.update_block.gru04.conv1[0].weight.dtype
-
-    def _lookup_rows(self, geometry: list[Tensor], pairs: list[Tensor], disp: Tensor, columns: Tensor) -> Tensor:
-        """(B·h·w)×162 rows [geo_0 (g·T + t) | corr_0 (t) | geo_1 | corr_1] sampled around ``disp``."""
-        from las2.models.lookup import _sample
-
-        taps = self.model.dx
-        n = disp.numel()
-        delta = disp.reshape(n, 1, 1, 1)
-        x = columns.reshape(n, 1, 1, 1)
-        blocks = []
-        for level, (geo_volume, pair_volume) in enumerate(zip(geometry, pairs, strict=True)):
-            scale = 2**level
-            blocks.append(_sample(geo_volume, taps + delta / scale).reshape(n, -1))
-            blocks.append(_sample(pair_volume, x / scale - delta / scale + taps).reshape(n, -1))
-        return torch.cat(blocks, dim=1)
-
-    @torch.no_grad()
-    def run(self, left: Tensor, right: Tensor, iters: int) -> tuple[Tensor, Tensor, Tensor]:
-        from las2.deploy.fast_ops import softmax_context_upsample
-        from las2.models.las2 import check_input_size
-        from las2.models.lookup import all_pairs_correlation, column_index, pool_pairs
-        from las2.models.upsampling import disparity_regression
-
-        m = self.model
-        check_input_size(left, right)
-        cl = torch.channels_last
-        dtype = self.compute_dtype
-        left_n = m.normalize(left).to(dtype, memory_format=cl)
-        right_n = m.normalize(right).to(dtype, memory_format=cl)
-        stem = m.stem_2(left_n)
-        feats_l = m.fnet(left_n)
-        right_p2 = m.fnet(right_n)[0]
-        del right_n
-        left_p2 = feats_l[0]
-        # The volumes the lookup samples stay float32 (bf16 precision: the features are cast for them).
-        left_p2_f, right_p2_f = left_p2.float(), right_p2.float()
-        volume = groupwise_volume_pixels(left_p2_f, right_p2_f, m.num_disp, m.config.groups)  # B×h×w×G×D
-        b, h, w, g, d = volume.shape
-        n = b * h * w
-        cost = volume.mean(dim=3).permute(0, 3, 1, 2).to(dtype)  # B×D×h×w, channels-last
-        init_disp, prob = disparity_regression(m.cost_agg(cost, feats_l).float().contiguous())
-        del cost
-
-        hidden, context = m.cnet(left_p2)
-        inp = m.cam(context) * context
-        att = m.sam(inp)
-        geometry = [volume.view(n, g, 1, d)]
-        del volume
-        # all-pairs levels: A_l = left · pool^l(right) / C, as N×1×1×(w / 2^l) arrays per pixel
-        right_levels = [right_p2_f]
-        for _ in range(1, m.config.levels):
-            geometry.append(pool_pairs(geometry[-1]))
-            right_levels.append(pool_pairs(right_levels[-1]))
-        pairs = [all_pairs_correlation(left_p2_f, r).reshape(n, 1, 1, -1) for r in right_levels]
-        del right_levels, right_p2, right_p2_f, left_p2_f, feats_l
-        columns = column_index(init_disp)
-        self.step.start(inp.contiguous(memory_format=cl))
-        hidden = hidden.contiguous(memory_format=cl)
-        disp = init_disp
-        mask = None
-        for step in range(iters):
-            rows = self._lookup_rows(geometry, pairs, disp, columns).to(dtype)
-            hidden, mask, delta = self.step(hidden, rows, disp, att, need_mask=step == iters - 1)
-            disp = disp + delta
-        logits = m.spx_gru(m.spx_2_gru(mask, stem))
-        return softmax_context_upsample(disp * 4.0, logits), init_disp, prob
+def fp32_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`las2.models.upsampling.disparity_regression` of the logits as contiguous float32 (they come from a
+    channels-last, possibly bfloat16, aggregation)."""
+    return disparity_regression(logits.float().contiguous())

@@ -19,8 +19,9 @@ transformations selected by :class:`InferenceOptions` (each can be switched off 
   upsampling use :mod:`las2.deploy.fast_ops`;
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
 - ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling;
-- ``fast_h`` (H only): the test-mode pass of :class:`las2.deploy.h_fast.FastHRunner` (fused conv + activation,
-  merged GRU gates, reused concatenation buffers, last-iteration-only mask head);
+- ``fast_h`` (H only, with ``channels_last``): H's CPU-inference components
+  (:meth:`las2.models.las2_h.LAS2H.use_inference_components`: per-pixel group-wise volume, fused conv +
+  activation, merged GRU gates, reused concatenation buffers), swapped into the copy; H runs its own forward;
 - ``precision="bf16"``: a weight transform: every weight and buffer is cast to bfloat16 once and the network
   runs in bfloat16 (oneDNN's AMX / AVX-512-BF16 kernels on CPUs that have them), except the input
   normalisation, the soft-argmax, the confidence and the context upsampling, which stay float32; see
@@ -74,7 +75,7 @@ class InferenceOptions:
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
-    fast_h: bool = True  # LAS2-H: las2.deploy.h_fast.FastHRunner instead of the model's own forward
+    fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
 
     def describe(self) -> str:
@@ -155,11 +156,6 @@ class InferenceModel(nn.Module):
         from las2.models.las2 import LAS2
 
         self.feed_forward = isinstance(model, LAS2)
-        self.fast_h = None
-        if not self.feed_forward and options.fast_h and options.channels_last:
-            from las2.deploy.h_fast import FastHRunner
-
-            self.fast_h = FastHRunner(model)
 
     @property
     def config(self) -> Any:
@@ -241,20 +237,9 @@ class InferenceModel(nn.Module):
                 if iters is not None or kwargs:
                     raise ValueError(f"unsupported arguments for a feed-forward model: {['iters', *kwargs]}")
                 return self._feed_forward(left, right)[0]
-            if self._use_fast_h(left) and not kwargs:
-                return self.fast_h.run(left, right, self._h_iters(iters))[0]
             if iters is not None:
                 kwargs["iters"] = iters
-            return self.model(self._prepare(left), self._prepare(right), test_mode=True, **kwargs)
-
-    def _use_fast_h(self, image: Tensor) -> bool:
-        """The H fast pass is fp32/bf16 without autocast (under autocast H's own forward runs)."""
-        return self.fast_h is not None and not torch.is_autocast_enabled(image.device.type)
-
-    def _h_iters(self, iters: int | None) -> int:
-        from las2.models.las2_h import check_iters
-
-        return check_iters(self.model.iters if iters is None else iters)
+            return self.model(left, right, test_mode=True, **kwargs)
 
     @torch.no_grad()
     def infer(self, left: Tensor, right: Tensor, iters: int | None = None) -> tuple[Tensor, Tensor]:
@@ -263,13 +248,8 @@ class InferenceModel(nn.Module):
 
         check_input_size(left, right)
         if not self.feed_forward:
-            if self._use_fast_h(left):
-                from las2.models.confidence import confidence_map
-
-                disp_up, init_disp, prob = self.fast_h.run(left, right, self._h_iters(iters))
-                return disp_up, confidence_map(prob, init_disp, left.shape[-2:])
             kwargs = {} if iters is None else {"iters": iters}
-            return self.model.infer(self._prepare(left), self._prepare(right), **kwargs)
+            return self.model.infer(left, right, **kwargs)
         if iters is not None:
             raise ValueError("iters applies to LAS2-H only")
         return self._feed_forward(left, right, confidence=True)
@@ -313,5 +293,7 @@ def optimize_for_inference(
         raise ValueError(f"fast_correlation must be one of {sorted(_CORRELATIONS)} or None")
     work = (model if inplace else copy.deepcopy(model)).eval()
     counts = transform_modules(work, options)
+    if hasattr(work, "use_inference_components"):
+        work.use_inference_components(options)
     counts["batchnorms_left"] = count_batchnorms(work)
     return InferenceModel(work, options, counts).eval()

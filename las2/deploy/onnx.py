@@ -120,10 +120,11 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
 
             fold_batchnorm(net)
         if graph_ops and _is_iterative(model):
-            # H: gathers instead of GridSample, merged GRU gates, loop-invariant context conv hoisted.
-            from las2.deploy.h_graph import GraphH
+            # H: the same model with its export components (LAS2H.use_inference_components): gathers instead
+            # of GridSample, merged GRU gates, loop-invariant context conv hoisted.
+            from las2.deploy.inference import EXPORT_OPTIONS
 
-            net = GraphH(net).eval()
+            net.use_inference_components(EXPORT_OPTIONS)
     if fp16:
         net = net.half()
     if iters is not None and not _is_iterative(model):
@@ -163,8 +164,9 @@ def export_onnx(
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
         graph_ops: S/M/L: export :data:`las2.deploy.inference.EXPORT_OPTIONS`' inference copy, whose cost
             volume is one MatMul + Gather and whose softmaxes are explicit (≈2× faster in onnxruntime than the
-            model's 48-step loop and channel-axis Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
-            (gathers instead of GridSample, merged GRU gates; 1.32× faster in onnxruntime). False exports
+            model's 48-step loop and channel-axis Softmax). H: export the model with its export components
+            (:meth:`las2.models.las2_h.LAS2H.use_inference_components`: gathers instead of GridSample, merged
+            GRU gates; 1.32× faster in onnxruntime). False exports
             the model's own operations.
         verbose: show the exporter's progress messages and warnings.
     Returns:

@@ -121,3 +121,22 @@ def groupwise_correlation(left: Tensor, right: Tensor, num_disp: int = 48, num_g
         return t.reshape(b, num_groups, per_group, h, t.shape[-1]).mean(dim=2)
 
     return torch.stack(_shifted_products(left, right, num_disp, reduce), dim=2).contiguous()
+
+
+def groupwise_volume_pixels(left: Tensor, right: Tensor, num_disp: int, num_groups: int) -> Tensor:
+    """The group-wise correlation volume laid out per pixel: B×h×w×G×D (D last).
+
+    V[b, y, x, g, d] = mean_{c in group g} left[b, c, y, x] · right[b, c, y, x − d] for x ≥ d, else 0 — the
+    values of :func:`las2.models.cost_volume.groupwise_correlation` (B×G×D×h×w) in the layout the lookup reads
+    (``V.reshape(B·h·w, G, 1, D)`` is a view) and whose mean over G is the aggregation input in channels-last
+    layout. Inputs B×C×h×w, fastest channels-last (then B×h×w×C is a view). Used by LAS2-H's CPU-inference
+    component :class:`las2.models.lookup.PixelRowEncoding`.
+    """
+    b, c, h, w = left.shape
+    per_group = c // num_groups
+    left_px, right_px = left.permute(0, 2, 3, 1), right.permute(0, 2, 3, 1)  # B×h×w×C
+    volume = left.new_zeros(b, h, w, num_groups, num_disp)
+    for d in range(min(num_disp, w)):
+        product = left_px[:, :, d:] * right_px[:, :, : w - d]
+        volume[:, :, d:, :, d] = product.view(b, h, w - d, num_groups, per_group).mean(dim=-1)
+    return volume

@@ -9,7 +9,9 @@ InstanceNorm image stem.
 from __future__ import annotations
 
 import operator
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -18,12 +20,11 @@ from torch import Tensor, nn
 from las2.errors import InputError
 from las2.models.aggregation import CostAggregation
 from las2.models.confidence import confidence_map
-from las2.models.cost_volume import groupwise_correlation
 from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
 from las2.models.layers import ConvNormAct, instance_norm
-from las2.models.lookup import GeometryEncodingVolume, column_index
+from las2.models.lookup import GatherEncoding, GridSampleEncoding, PixelRowEncoding, column_index
 from las2.models.neck import FeatureNet
-from las2.models.update import ChannelAttention, ContextNet, SpatialAttention, UpdateBlock
+from las2.models.update import ChannelAttention, ContextNet, MergedGateUpdateBlock, SpatialAttention, UpdateBlock
 from las2.models.upsampling import context_upsample, disparity_regression
 
 
@@ -87,6 +88,12 @@ def build_stem() -> nn.Sequential:
     )
 
 
+def softmax_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
+    """LAS2-H's final upsampling (reference component): softmax of the 9 logits B×9×H×W, float32, then
+    :func:`las2.models.upsampling.context_upsample` of ``disparity`` (B×1×h×w, already in pixels) → B×1×H×W."""
+    return context_upsample(disparity, torch.softmax(logits, dim=1).float())
+
+
 @dataclass
 class _Pass:
     """Intermediate results of one forward pass (quarter resolution unless stated)."""
@@ -114,6 +121,14 @@ class LAS2H(nn.Module):
 
     ``frozen_modules`` names top-level children kept in eval mode by :meth:`train` (see
     :func:`las2.models.init.freeze_base`); ``init_report`` records an initialisation from LAS2-M.
+
+    One forward, swappable components (RAFT-Stereo's correlation implementations, timm's exportable layers): the
+    pass calls ``encoding`` (group-wise volume, aggregation input, lookup pyramids), ``regression`` (soft-argmax),
+    ``update_block`` (the refinement step: ``context(inp)`` once, then one call per iteration) and ``upsample``
+    (softmax + context upsampling), and casts the normalised images to ``compute_format`` (dtype, memory format;
+    ``None`` = unchanged). The defaults are the reference maths (the official model's operations, the training
+    path). :meth:`use_inference_components` swaps in the CPU-inference or export variants on an inference copy;
+    the state-dict keys of a model built here never change.
     """
 
     def __init__(self, config: LAS2HConfig = LAS2_H, iters: int | None = None) -> None:
@@ -135,7 +150,12 @@ class LAS2H(nn.Module):
         self.cam = ChannelAttention(config.hidden_dim)
         self.sam = SpatialAttention()
         lookup_ch = config.levels * (2 * config.radius + 1) * (config.groups + 1)
-        self.update_block = UpdateBlock(config.hidden_dim, lookup_ch)
+        self.update_block: nn.Module = UpdateBlock(config.hidden_dim, lookup_ch)
+        # components (no weights of their own; see the class docstring)
+        self.encoding: GridSampleEncoding = GridSampleEncoding()
+        self.regression: Callable[[Tensor], tuple[Tensor, Tensor]] = disparity_regression
+        self.upsample: Callable[[Tensor, Tensor], Tensor] = softmax_upsample
+        self.compute_format: tuple[torch.dtype | None, torch.memory_format | None] = (None, None)
 
     def train(self, mode: bool = True) -> LAS2H:
         super().train(mode)
@@ -143,11 +163,50 @@ class LAS2H(nn.Module):
             getattr(self, name).eval()
         return self
 
+    def use_inference_components(self, options: Any) -> None:
+        """Swap in the inference components that ``options`` (an :class:`las2.deploy.inference.InferenceOptions`)
+        asks for; call on an inference copy after :func:`las2.deploy.inference.transform_modules`.
+
+        - ``fast_h`` with ``channels_last`` (CPU inference): :class:`las2.models.lookup.PixelRowEncoding`, the
+          update block becomes :class:`las2.deploy.h_fast.FusedUpdateBlock` (fused conv + activation, merged GRU
+          gates, hoisted context convolution, reused row buffers), float32 soft-argmax and banded upsampling
+          (:func:`las2.deploy.fast_ops.softmax_context_upsample`);
+        - otherwise ``graph_ops`` (export): :class:`las2.models.lookup.GatherEncoding` (GatherElements instead of
+          GridSample), :class:`las2.models.update.MergedGateUpdateBlock`, the explicit-softmax regression and
+          upsampling of :mod:`las2.deploy.fast_ops`;
+        - ``precision="bf16"`` and ``channels_last`` set ``compute_format`` (the weights were cast by
+          ``transform_modules``; the images are normalised in float32, then cast).
+        """
+        if not isinstance(self.update_block, UpdateBlock):
+            raise ValueError("this LAS2-H already runs inference components (call on a fresh inference copy)")
+        dtype = torch.bfloat16 if options.precision == "bf16" else None
+        self.compute_format = (dtype, torch.channels_last if options.channels_last else None)
+        if options.fast_h and options.channels_last:
+            from las2.deploy.fast_ops import softmax_context_upsample
+            from las2.deploy.h_fast import FusedUpdateBlock, fp32_disparity_regression
+
+            self.encoding = PixelRowEncoding()
+            self.regression = fp32_disparity_regression
+            self.upsample = softmax_context_upsample
+            self.update_block = FusedUpdateBlock(self.update_block)
+        elif options.graph_ops:
+            from las2.deploy.fast_ops import graph_context_upsample, graph_disparity_regression
+
+            self.encoding = GatherEncoding()
+            self.regression = graph_disparity_regression
+            self.upsample = graph_context_upsample
+            self.update_block = MergedGateUpdateBlock(self.update_block)
+
+    def _to_compute(self, image: Tensor) -> Tensor:
+        dtype, memory_format = self.compute_format
+        if dtype is None and memory_format is None:
+            return image
+        return image.to(dtype=dtype or image.dtype, memory_format=memory_format or torch.preserve_format)
+
     def _upsample(self, disp: Tensor, mask: Tensor, stem: Tensor) -> Tensor:
         """Quarter-res δ (B×1×h×w) → full-res pixels B×1×H×W with 9 context weights from μ and s2."""
         logits = self.spx_gru(self.spx_2_gru(mask, stem))
-        weights = torch.softmax(logits, dim=1).float()
-        return context_upsample(disp * 4.0, weights)
+        return self.upsample(disp * 4.0, logits)
 
     def _run(self, left: Tensor, right: Tensor, max_disp: int | None, iters: int | None, every: bool) -> _Pass:
         max_disp = self.config.max_disp if max_disp is None else max_disp
@@ -155,29 +214,35 @@ class LAS2H(nn.Module):
             raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
         iters = check_iters(self.iters if iters is None else iters)
         check_input_size(left, right)
-        left_n = self.normalize(left)
-        right_n = self.normalize(right)
+        cfg = self.config
+        left_n = self._to_compute(self.normalize(left))
+        right_n = self._to_compute(self.normalize(right))
         stem = self.stem_2(left_n)
         feats_l = self.fnet(left_n)
         feats_r = self.fnet(right_n)
-        group_volume = groupwise_correlation(feats_l[0], feats_r[0], self.num_disp, self.config.groups)
-        cost = group_volume.mean(dim=1)
-        init_disp, prob = disparity_regression(self.cost_agg(cost, feats_l))
+        left_p2, right_p2 = feats_l[0], feats_r[0]
+        volume = self.encoding.correlate(left_p2, right_p2, self.num_disp, cfg.groups)
+        cost = self.encoding.cost(volume)
+        if cost.dtype != left_p2.dtype:  # a float32 volume of a bfloat16 network
+            cost = cost.to(left_p2.dtype)
+        init_disp, prob = self.regression(self.cost_agg(cost, feats_l))
 
-        hidden, context = self.cnet(feats_l[0])
+        hidden, context = self.cnet(left_p2)
         inp = self.cam(context) * context
         att = self.sam(inp)
-        volume = GeometryEncodingVolume(group_volume, feats_l[0], feats_r[0], self.config.levels, self.config.radius)
+        pyramid = self.encoding.pyramid(volume, left_p2, right_p2, cfg.levels, cfg.radius)
         columns = column_index(init_disp)
+        step_context = self.update_block.context(inp)
 
         disp = init_disp
         predictions = []
         for step in range(iters):
             disp = disp.detach()
-            lookup = volume.lookup(disp, columns, self.dx)
-            hidden, mask, delta = self.update_block(hidden, inp, lookup, disp, att)
+            upsample = every or step == iters - 1
+            lookup = pyramid.lookup(disp, columns, self.dx)
+            hidden, mask, delta = self.update_block(hidden, step_context, lookup, disp, att, need_mask=upsample)
             disp = disp + delta
-            if every or step == iters - 1:
+            if upsample:
                 predictions.append(self._upsample(disp, mask, stem))
         return _Pass(predictions, init_disp, prob, disp, feats_l, feats_r)
 

@@ -147,7 +147,13 @@ class UpdateBlock(nn.Module):
     """One refinement step: (h, inp, F, δ, att) → (h', μ, Δ).
 
     X = cat[inp, MotionEncoder(δ, F)] (inp first, 128 ch); h' = SelectiveConvGRU(att, h, X); Δ = DispHead(h');
-    μ = 0.25 · ReLU(Conv3×3(32→16)(ReLU(Conv3×3(64→32)(h')))), the mask feature B×16×h×w for upsampling.
+    μ = 0.25 · ReLU(Conv3×3(32→16)(ReLU(Conv3×3(64→32)(h')))), the mask feature B×16×h×w for upsampling
+    (``None`` when ``need_mask`` is false: LAS2-H's test mode upsamples only the last iteration).
+
+    This is the reference update component of :class:`las2.models.las2_h.LAS2H`: the pass calls
+    :meth:`context` once on the context input and then ``forward(h, that, F, δ, att, need_mask)`` per iteration.
+    :class:`MergedGateUpdateBlock` (export) and ``las2.deploy.h_fast.FusedUpdateBlock`` (CPU inference) are
+    weight transforms of it with the same contract.
     """
 
     def __init__(self, hidden_dim: int = 64, lookup_ch: int = 162, mask_ch: tuple[int, int] = (32, 16)) -> None:
@@ -162,11 +168,110 @@ class UpdateBlock(nn.Module):
             nn.ReLU(),
         )
 
+    def context(self, inp: Tensor) -> Tensor:
+        """What :meth:`forward` takes as its context argument: the context input inp (B×64×h×w) itself."""
+        return inp
+
     def forward(
-        self, h: Tensor, inp: Tensor, lookup: Tensor, disparity: Tensor, att: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
+        self, h: Tensor, inp: Tensor, lookup: Tensor, disparity: Tensor, att: Tensor, need_mask: bool = True
+    ) -> tuple[Tensor, Tensor | None, Tensor]:
         motion = self.encoder(disparity, lookup)
         h = self.gru04(att, h, torch.cat([inp, motion], dim=1))
         delta = self.disp_head(h)
-        mask = 0.25 * self.mask(h)
+        mask = 0.25 * self.mask(h) if need_mask else None
         return h, mask, delta
+
+
+def dense_conv_weight(conv: nn.Module) -> tuple[Tensor, Tensor | None]:
+    """(C_out×C_in×k×k weight, bias) of an ``nn.Conv2d`` or of a 1×1 convolution stored as a GEMM
+    (``las2.deploy.blocks.GemmConv1x1``: ``weight_t`` C_in×C_out)."""
+    if isinstance(conv, nn.Conv2d):
+        return conv.weight, conv.bias
+    weight_t = getattr(conv, "weight_t", None)
+    if weight_t is None:
+        raise TypeError(f"expected a Conv2d or a 1×1 GEMM convolution, got {type(conv).__name__}")
+    return weight_t.t()[:, :, None, None], conv.bias
+
+
+def conv_like(conv: nn.Module, weight: Tensor, bias: Tensor | None) -> nn.Conv2d:
+    """An ``nn.Conv2d`` with ``conv``'s geometry (a GEMM 1×1 convolution counts as 1×1, no padding) and the given
+    weight (its in/out channels) and bias, on the weight's device and dtype."""
+    out_ch, in_ch = weight.shape[:2]
+    if isinstance(conv, nn.Conv2d):
+        geometry = dict(
+            kernel_size=conv.kernel_size,
+            stride=conv.stride,
+            padding=conv.padding,
+            dilation=conv.dilation,
+            groups=conv.groups,
+            padding_mode=conv.padding_mode,
+        )
+    else:
+        geometry = dict(kernel_size=1)
+    new = nn.Conv2d(in_ch * geometry.get("groups", 1), out_ch, bias=bias is not None, **geometry)
+    with torch.no_grad():
+        new.weight.copy_(weight.detach())
+        if bias is not None:
+            new.bias.copy_(bias.detach())
+    return new.to(weight.device, weight.dtype)
+
+
+class MergedGateUpdateBlock(nn.Module):
+    """:class:`UpdateBlock` after two weight transforms, same function (to float rounding):
+
+    - each ConvGRU's z and r convolutions, which read the same ``hx``, are one convolution with twice the outputs;
+    - the first GRU convolution reads [inp | m | δ] and inp is the same at every iteration: its share of that
+      convolution (with the bias) is :meth:`context`, computed once per pass (ONNX has no loop-invariant
+      hoisting); :meth:`forward` convolves only [m | δ] and adds it.
+
+    Built from a trained (e.g. BatchNorm-folded) :class:`UpdateBlock`, whose encoder, 1×1/3×3 q-convolutions,
+    head and mask head it reuses. ``forward(h, context, F, δ, att, need_mask)`` → (h', μ or None, Δ) as
+    :class:`UpdateBlock`; h B×64×h×w, F B×162×h×w, δ and att B×1×h×w.
+    """
+
+    def __init__(self, block: UpdateBlock) -> None:
+        super().__init__()
+        enc, gru = block.encoder, block.gru04
+        small, large = gru.small_gru, gru.large_gru
+        self.encoder = enc
+        conv0 = gru.conv0[0]
+        self.hidden = int(dense_conv_weight(small.convz)[0].shape[0])
+        self.inp_ch = conv0.in_channels - dense_conv_weight(enc.conv)[0].shape[0] - 1  # conv0 reads [inp | m | δ]
+        self.conv0_inp = conv_like(conv0, conv0.weight[:, : self.inp_ch], conv0.bias)
+        self.conv0_motion = conv_like(conv0, conv0.weight[:, self.inp_ch :], None)
+        self.conv1 = gru.conv1[0]
+        self.zr_small = self._merged(small)
+        self.q_small = small.convq
+        self.zr_large = self._merged(large)
+        self.q_large = large.convq
+        self.disp_head = block.disp_head
+        self.mask = block.mask
+
+    @staticmethod
+    def _merged(gru: ConvGRU) -> nn.Conv2d:
+        (wz, bz), (wr, br) = dense_conv_weight(gru.convz), dense_conv_weight(gru.convr)
+        return conv_like(gru.convz, torch.cat([wz, wr]), torch.cat([bz, br]))
+
+    def context(self, inp: Tensor) -> Tensor:
+        """conv0's output share (with its bias) of the context input inp (B×64×h×w) → B×128×h×w."""
+        return self.conv0_inp(inp)
+
+    def forward(
+        self, h: Tensor, context: Tensor, lookup: Tensor, disparity: Tensor, att: Tensor, need_mask: bool = True
+    ) -> tuple[Tensor, Tensor | None, Tensor]:
+        hidden = self.hidden
+        motion = self.encoder(disparity, lookup)  # [m | δ]
+        x = torch.relu(self.conv0_motion(motion) + context)
+        hx = torch.relu(self.conv1(torch.cat([x, h], dim=1)))
+        zr_small = torch.sigmoid(self.zr_small(hx))
+        z_small, r_small = zr_small[:, :hidden], zr_small[:, hidden:]
+        q_small = torch.tanh(self.q_small(torch.cat([r_small * h, x], dim=1)))
+        zr_large = torch.sigmoid(self.zr_large(hx))
+        z_large, r_large = zr_large[:, :hidden], zr_large[:, hidden:]
+        q_large = torch.tanh(self.q_large(torch.cat([r_large * h, x], dim=1)))
+        h_small = h + z_small * (q_small - h)
+        h_large = h + z_large * (q_large - h)
+        h_new = h_large + att * (h_small - h_large)
+        delta = self.disp_head(h_new)
+        mask = 0.25 * self.mask(h_new) if need_mask else None
+        return h_new, mask, delta

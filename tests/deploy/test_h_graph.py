@@ -1,4 +1,4 @@
-"""The export-friendly LAS2-H graph (las2.deploy.h_graph) against the model's own inference."""
+"""LAS2-H with its export components (GatherEncoding, MergedGateUpdateBlock) against the model's own inference."""
 
 from __future__ import annotations
 
@@ -10,8 +10,18 @@ import torch.nn.functional as F
 
 import las2
 from las2.deploy.fuse import fold_batchnorm
-from las2.deploy.h_graph import GraphH, gather_linear
-from las2.models.lookup import _sample, pool_pairs
+from las2.deploy.inference import EXPORT_OPTIONS
+from las2.models.cost_volume import groupwise_correlation
+from las2.models.lookup import (
+    GatherEncoding,
+    GatherEncodingVolume,
+    GeometryEncodingVolume,
+    _sample,
+    column_index,
+    gather_linear,
+    pool_pairs,
+)
+from las2.models.update import MergedGateUpdateBlock
 
 
 def test_gather_linear_matches_grid_sample_lookup_inside_and_outside():
@@ -29,6 +39,19 @@ def test_gather_linear_matches_grid_sample_lookup_inside_and_outside():
     torch.testing.assert_close(out[0, :, 3], volume[0, :, 1])
 
 
+def test_gather_volume_lookup_matches_grid_sample_volume():
+    g = torch.Generator().manual_seed(2)
+    b, h, w = 2, 3, 16
+    left, right = torch.randn(b, 40, h, w, generator=g), torch.randn(b, 40, h, w, generator=g)
+    group_volume = groupwise_correlation(left, right, 48, 8)
+    disp = torch.rand(b, 1, h, w, generator=g) * 60 - 6
+    taps = torch.linspace(-4, 4, 9).view(1, 1, 9, 1)
+    ref = GeometryEncodingVolume(group_volume, left, right).lookup(disp, column_index(disp), taps)
+    out = GatherEncodingVolume(group_volume, left, right).lookup(disp, column_index(disp), taps)
+    assert out.shape == (b, 162, h, w)
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+
+
 @pytest.mark.parametrize("n", [48, 13])
 def test_pool_pairs_is_avg_pool_over_column_pairs(n):
     volume = torch.randn(7, 2, 1, n)
@@ -43,17 +66,30 @@ def model_h(randomize_bn):
     return randomize_bn(las2.create_model("las2-h"), seed=5).eval()
 
 
+def _export_copy(model: torch.nn.Module) -> torch.nn.Module:
+    """What export_onnx traces for H: a BatchNorm-folded copy with the export components."""
+    folded = copy.deepcopy(model).eval()
+    fold_batchnorm(folded)
+    folded.use_inference_components(EXPORT_OPTIONS)
+    return folded
+
+
 @pytest.fixture(scope="module")
 def graph_h(model_h):
-    folded = copy.deepcopy(model_h)
-    fold_batchnorm(folded)
-    return GraphH(folded).eval()
+    return _export_copy(model_h)
 
 
 def _pair(height: int = 64, width: int = 256) -> tuple[torch.Tensor, torch.Tensor]:
     generator = torch.Generator().manual_seed(7)
     left = torch.rand(1, 3, height, width, generator=generator) * 255
     return left, torch.roll(left, shifts=-6, dims=3)
+
+
+def test_export_components_are_swapped_in(model_h, graph_h):
+    assert isinstance(graph_h.encoding, GatherEncoding)
+    assert isinstance(graph_h.update_block, MergedGateUpdateBlock)
+    assert graph_h.compute_format == (None, None)
+    assert type(model_h.encoding).__name__ == "GridSampleEncoding"  # the original is untouched
 
 
 @pytest.mark.parametrize("iters", [1, 3])
@@ -68,9 +104,7 @@ def test_graph_h_matches_model_infer(model_h, graph_h, iters):
 
 def test_graph_h_reproduces_reference(reference_h):
     model, vectors = reference_h
-    folded = copy.deepcopy(model).eval()
-    fold_batchnorm(folded)
-    disp, _ = GraphH(folded).infer(vectors["left"].float(), vectors["right"].float())
+    disp, _ = _export_copy(model).infer(vectors["left"].float(), vectors["right"].float())
     assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3
 
 
