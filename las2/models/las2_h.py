@@ -4,6 +4,10 @@ Pipeline: normalize → FeatureNet on each view → group-wise correlation Gv (8
 aggregation of its group mean → soft-argmax init δ0 → ``iters`` GRU steps that sample the geometry / all-pairs
 pyramids around δ and add a residual Δ → learned ×4 upsampling with weights from the GRU's mask feature and an
 InstanceNorm image stem.
+
+One forward (:meth:`LAS2H._run`) over swappable components; the CPU-inference and export variants are swapped in
+by :meth:`LAS2H.use_inference_components` (see :mod:`las2.models.lookup`, :mod:`las2.models.update`,
+:mod:`las2.deploy.h_fast`).
 """
 
 from __future__ import annotations

@@ -8,6 +8,11 @@
 The lookup interpolates both pyramids at 9 taps around the current disparity with ``F.grid_sample`` (bilinear,
 ``align_corners=True``, zero padding) on N×C×1×n tensors, N = B·h·w pixels in (b, y, x) order. It exports to ONNX
 (GridSample, opset ≥ 16) and uses no gather or ``AdaptiveMaxPool2d``.
+
+LAS2-H's forward reaches these through an encoding component (``LAS2H.encoding``): :class:`GridSampleEncoding`
+(the reference above), :class:`GatherEncoding` (export: :func:`gather_linear`, GatherElements instead of
+GridSample) and :class:`PixelRowEncoding` (CPU inference: per-pixel volume layout, lookup as pixel rows). All three
+give the same values to float rounding.
 """
 
 from __future__ import annotations

@@ -331,3 +331,33 @@ def test_lookup_exports_to_onnx_and_matches_onnxruntime() -> None:
     (result,) = session.run(None, feed)
     expected = module(*inputs)
     torch.testing.assert_close(torch.from_numpy(result), expected, atol=1e-5, rtol=0)
+
+
+# --- components ------------------------------------------------------------------------------------------------
+
+
+def test_a_built_model_runs_the_reference_components(tiny_h: LAS2H) -> None:
+    from las2.models.las2_h import softmax_upsample
+    from las2.models.lookup import GridSampleEncoding
+    from las2.models.update import UpdateBlock
+    from las2.models.upsampling import disparity_regression
+
+    assert type(tiny_h.encoding) is GridSampleEncoding and type(tiny_h.update_block) is UpdateBlock
+    assert tiny_h.regression is disparity_regression and tiny_h.upsample is softmax_upsample
+    assert tiny_h.compute_format == (None, None)
+    assert not any(k.startswith(("encoding", "regression", "upsample")) for k in tiny_h.state_dict())
+
+
+def test_update_block_without_mask_gives_the_same_step(tiny_h: LAS2H) -> None:
+    g = torch.Generator().manual_seed(6)
+    b, h, w = 1, 4, 6
+    hidden, inp = torch.randn(b, 64, h, w, generator=g), torch.randn(b, 64, h, w, generator=g)
+    lookup, disp = torch.randn(b, 162, h, w, generator=g), torch.rand(b, 1, h, w, generator=g) * 10
+    att = torch.rand(b, 1, h, w, generator=g)
+    block = tiny_h.update_block
+    with torch.no_grad():
+        assert block.context(inp) is inp
+        h1, mask, d1 = block(hidden, inp, lookup, disp, att)
+        h2, no_mask, d2 = block(hidden, inp, lookup, disp, att, need_mask=False)
+    assert mask.shape == (b, 16, h, w) and no_mask is None
+    assert torch.equal(h1, h2) and torch.equal(d1, d2)
