@@ -24,8 +24,9 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
   (:class:`las2.models.upsampling.ContextUpsampler`) use their fast variants;
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
 - ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling components;
-- ``fast_h`` (H only): the test-mode pass of :class:`las2.deploy.h_fast.FastHRunner` (fused conv + activation,
-  merged GRU gates, reused concatenation buffers, last-iteration-only mask head);
+- ``fast_h`` (H only, with ``channels_last``): H's CPU-inference components
+  (:meth:`las2.models.las2_h.LAS2H.use_inference_components`: per-pixel group-wise volume, fused conv +
+  activation, merged GRU gates, reused concatenation buffers), swapped into the copy; H runs its own forward;
 - ``precision="bf16"``: a weight transform: every weight and buffer is cast to bfloat16 once and the network
   runs in bfloat16 (oneDNN's AMX / AVX-512-BF16 kernels on CPUs that have them), except the input
   normalisation, the soft-argmax, the confidence and the context upsampling, which stay float32; see
@@ -71,7 +72,7 @@ class InferenceOptions:
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
-    fast_h: bool = True  # LAS2-H: las2.deploy.h_fast.FastHRunner instead of the model's own forward
+    fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
 
     def describe(self) -> str:
@@ -148,8 +149,6 @@ class InferenceModel(nn.Module):
     0..255 float (for LAS2, H and W multiples of 32). A model with ``use_inference_components`` takes these
     inputs as they are (its components cast and lay out the image); for the others the inputs are cast to the
     compute dtype and memory format first.
-
-    LAS2-H, until it has its own ``use_inference_components``, runs :class:`las2.deploy.h_fast.FastHRunner`.
     """
 
     def __init__(self, model: nn.Module, options: InferenceOptions, counts: dict[str, int]) -> None:
@@ -158,11 +157,6 @@ class InferenceModel(nn.Module):
         self.options = options
         self.counts = counts
         self.has_components = callable(getattr(model, "use_inference_components", None))
-        self.fast_h = None
-        if not self.has_components and _is_las2_h(model) and options.fast_h and options.channels_last:
-            from las2.deploy.h_fast import FastHRunner
-
-            self.fast_h = FastHRunner(model)
 
     @property
     def config(self) -> Any:
@@ -190,37 +184,13 @@ class InferenceModel(nn.Module):
         if not test_mode:
             raise ValueError("an inference model only has the test-mode output (use the original model to train)")
         with torch.no_grad():
-            if self.fast_h is not None:  # LAS2-H without its own components
-                from las2.models.las2 import check_input_size
-
-                check_input_size(left, right)
-                if self._use_fast_h(left) and not kwargs:
-                    return self.fast_h.run(left, right, self._h_iters(iters))[0]
             if iters is not None:
                 kwargs["iters"] = _check_takes_iters(self.model, self.model.forward, iters)
             return self.model(self._prepare(left), self._prepare(right), test_mode=True, **kwargs)
 
-    def _use_fast_h(self, image: Tensor) -> bool:
-        """The H fast pass is fp32/bf16 without autocast (under autocast H's own forward runs)."""
-        return self.fast_h is not None and not torch.is_autocast_enabled(image.device.type)
-
-    def _h_iters(self, iters: int | None) -> int:
-        from las2.models.las2_h import check_iters
-
-        return check_iters(self.model.iters if iters is None else iters)
-
     @torch.no_grad()
     def infer(self, left: Tensor, right: Tensor, iters: int | None = None, **kwargs: Any) -> tuple[Tensor, Tensor]:
         """(disparity B×1×H×W px, confidence B×1×H×W in [0, 1]) as the wrapped model's ``infer``."""
-        if self.fast_h is not None:  # LAS2-H without its own components
-            from las2.models.las2 import check_input_size
-
-            check_input_size(left, right)
-            if self._use_fast_h(left) and not kwargs:
-                from las2.models.confidence import confidence_map
-
-                disp_up, init_disp, prob = self.fast_h.run(left, right, self._h_iters(iters))
-                return disp_up, confidence_map(prob, init_disp, left.shape[-2:])
         infer = getattr(self.model, "infer", None)
         if infer is None:
             raise TypeError(f"{type(self.model).__name__} has no infer(left, right) → (disparity, confidence)")
@@ -236,12 +206,6 @@ def _check_takes_iters(model: nn.Module, method: Any, iters: int) -> int:
     if "iters" not in inspect.signature(method).parameters:
         raise ValueError(f"iters applies to iterative models only ({type(model).__name__} is feed-forward)")
     return iters
-
-
-def _is_las2_h(model: nn.Module) -> bool:
-    from las2.models.las2_h import LAS2H
-
-    return isinstance(model, LAS2H)
 
 
 EXPORT_OPTIONS = InferenceOptions(
@@ -288,7 +252,7 @@ def optimize_for_inference(
     use_components = getattr(work, "use_inference_components", None)
     if callable(use_components):
         use_components(options)
-    elif not _is_las2_h(work):  # LAS2-H: FastHRunner (InferenceModel) until it has its own components
+    else:
         warnings.warn(
             f"{type(work).__name__} defines no use_inference_components(options): optimizing it applies only the "
             "generic module transforms (BatchNorm folding, GEMM blocks, 1×1 GEMMs, channels-last, weight cast)",

@@ -105,11 +105,10 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
             disparity, confidence = self.net.infer(left, right, **kwargs)
             return disparity.float(), confidence.float()
 
-    from las2.models.las2 import LAS2
-
-    if isinstance(model, LAS2) and graph_ops:
-        # S/M/L: a copy of the one model with BN folded and its export components (MatMul + Gather volume,
-        # explicit softmaxes, loop-free upsampling) swapped in; its own forward is traced.
+    if graph_ops and callable(getattr(model, "use_inference_components", None)):
+        # a copy of the one model with BN folded and its export components swapped in (S/M/L: MatMul + Gather
+        # volume, explicit softmaxes, loop-free upsampling; H: gathers instead of GridSample, merged GRU gates,
+        # loop-invariant context conv hoisted); its own forward is traced.
         from las2.deploy.inference import EXPORT_OPTIONS, optimize_for_inference
 
         net = optimize_for_inference(model, EXPORT_OPTIONS, fold_bn=fold_bn).model
@@ -119,11 +118,6 @@ def _graph_module(model: Any, iters: int | None, fp16: bool, fold_bn: bool = Tru
             from las2.deploy.fuse import fold_batchnorm
 
             fold_batchnorm(net)
-        if graph_ops and _is_iterative(model):
-            # H: gathers instead of GridSample, merged GRU gates, loop-invariant context conv hoisted.
-            from las2.deploy.h_graph import GraphH
-
-            net = GraphH(net).eval()
     if fp16:
         net = net.half()
     if iters is not None and not _is_iterative(model):
@@ -161,11 +155,11 @@ def export_onnx(
             torch's down-conversion from 18 cannot convert Pad), dynamo above 20 and for ``fp16`` exports of
             the model's own operations.
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
-        graph_ops: S/M/L: export the model with the export components of
-            :data:`las2.deploy.inference.EXPORT_OPTIONS`: its cost volume is one MatMul + Gather and its
-            softmaxes are explicit (≈2× faster in onnxruntime than the reference 48-step loop and channel-axis
-            Softmax). H: export :class:`las2.deploy.h_graph.GraphH`
-            (gathers instead of GridSample, merged GRU gates; 1.32× faster in onnxruntime). False exports
+        graph_ops: export the model with its export components: S/M/L with those of
+            :data:`las2.deploy.inference.EXPORT_OPTIONS` (the cost volume is one MatMul + Gather and the softmaxes
+            are explicit, ≈2× faster in onnxruntime than the reference 48-step loop and channel-axis Softmax);
+            H with :meth:`las2.models.las2_h.LAS2H.use_inference_components` (gathers instead of GridSample,
+            merged GRU gates; 1.32× faster in onnxruntime). False exports
             the model's own operations.
         verbose: show the exporter's progress messages and warnings.
     Returns:
