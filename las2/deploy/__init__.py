@@ -8,8 +8,7 @@ Modules (import them directly; nothing here is imported by ``import las2``):
   of a trained model (BatchNorm folded, GEMM FasterNet blocks, channels-last; for S/M/L the model's faster cost
   volume and upsampling components), which runs the model's own forward.
 - :mod:`las2.deploy.fuse`: BatchNorm folding. :mod:`las2.deploy.blocks`: the inference building blocks.
-  :mod:`las2.deploy.fast_ops`: re-exports of the S/M/L fast and export functions, which live in
-  :mod:`las2.models`.
+  :mod:`las2.deploy.h_fast`: LAS2-H's oneDNN-specific inference pieces (fused conv + activation, merged gates).
 - :mod:`las2.deploy.runtime`: threads, bf16/fp16 autocast, ``torch.compile``, strict fp32 on CUDA.
 - :mod:`las2.deploy.sample`: a real stereo pair at any size (embedded, offline) for checks.
 

@@ -200,10 +200,10 @@ class InferenceModel(nn.Module):
 
 
 def _check_takes_iters(model: nn.Module, method: Any, iters: int) -> int:
-    """``iters`` if ``method`` takes it, else ValueError (feed-forward models have no iterations)."""
-    import inspect
+    """``iters`` for an iterative model, else ValueError (feed-forward models have no iterations)."""
+    from las2.models.records import is_iterative
 
-    if "iters" not in inspect.signature(method).parameters:
+    if not is_iterative(model):
         raise ValueError(f"iters applies to iterative models only ({type(model).__name__} is feed-forward)")
     return iters
 

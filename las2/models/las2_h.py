@@ -174,10 +174,10 @@ class LAS2H(nn.Module):
         - ``fast_h`` with ``channels_last`` (CPU inference): :class:`las2.models.lookup.PixelRowEncoding`, the
           update block becomes :class:`las2.deploy.h_fast.FusedUpdateBlock` (fused conv + activation, merged GRU
           gates, hoisted context convolution, reused row buffers), float32 soft-argmax and banded upsampling
-          (:func:`las2.deploy.fast_ops.softmax_context_upsample`);
+          (:func:`las2.models.upsampling.softmax_context_upsample`);
         - otherwise ``graph_ops`` (export): :class:`las2.models.lookup.GatherEncoding` (GatherElements instead of
           GridSample), :class:`las2.models.update.MergedGateUpdateBlock`, the explicit-softmax regression and
-          upsampling of :mod:`las2.deploy.fast_ops`;
+          upsampling of :mod:`las2.models.upsampling`;
         - ``precision="bf16"`` and ``channels_last`` set ``compute_format`` (the weights were cast by
           ``transform_modules``; the images are normalised in float32, then cast).
         """
@@ -186,15 +186,15 @@ class LAS2H(nn.Module):
         dtype = torch.bfloat16 if options.precision == "bf16" else None
         self.compute_format = (dtype, torch.channels_last if options.channels_last else None)
         if options.fast_h and options.channels_last:
-            from las2.deploy.fast_ops import softmax_context_upsample
             from las2.deploy.h_fast import FusedUpdateBlock, fp32_disparity_regression
+            from las2.models.upsampling import softmax_context_upsample
 
             self.encoding = PixelRowEncoding()
             self.regression = fp32_disparity_regression
             self.upsample = softmax_context_upsample
             self.update_block = FusedUpdateBlock(self.update_block)
         elif options.graph_ops:
-            from las2.deploy.fast_ops import graph_context_upsample, graph_disparity_regression
+            from las2.models.upsampling import graph_context_upsample, graph_disparity_regression
 
             self.encoding = GatherEncoding()
             self.regression = graph_disparity_regression

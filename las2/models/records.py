@@ -107,8 +107,9 @@ def is_iterative(model: Any, default: bool | None = False) -> bool | None:
     """Whether ``model`` refines over iterations (takes ``iters``): the one answer for API, export and training.
 
     In order: the model's own ``iterative`` attribute (the training interface); the record of its class; a
-    wrapper's ``feed_forward`` flag (the inference copy of :mod:`las2.deploy.inference`); a DDP/compile wrapper's
-    ``module``; an ``iters`` parameter of ``infer``/``forward``. ``default`` when none of these says.
+    wrapped model (``model`` of the inference copy of :mod:`las2.deploy.inference`, ``module`` of DDP,
+    ``_orig_mod`` of torch.compile); an ``iters`` parameter of ``infer``/``forward``. ``default`` when none of
+    these says.
     """
     flag = getattr(model, "iterative", None)
     if isinstance(flag, bool):
@@ -116,10 +117,7 @@ def is_iterative(model: Any, default: bool | None = False) -> bool | None:
     record = record_of(model)
     if record is not None:
         return record.iterative
-    feed_forward = getattr(model, "feed_forward", None)
-    if isinstance(feed_forward, bool):
-        return not feed_forward
-    inner = getattr(model, "module", None) or getattr(model, "_orig_mod", None)
+    inner = getattr(model, "module", None) or getattr(model, "_orig_mod", None) or getattr(model, "model", None)
     if inner is not None and inner is not model:
         return is_iterative(inner, default)
     target = getattr(model, "infer", None) or getattr(model, "forward", None)
