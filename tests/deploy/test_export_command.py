@@ -13,6 +13,8 @@ pytest.importorskip("onnxruntime")
 from las2.commands import export  # noqa: E402
 from las2.errors import InputError, Las2Error  # noqa: E402
 
+pytestmark = pytest.mark.slow  # ONNX export
+
 
 def parse(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser()

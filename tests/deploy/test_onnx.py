@@ -13,6 +13,8 @@ from las2.deploy.onnx import FP16_TOLERANCE, OnnxMatcher, compare_onnx, export_o
 from las2.deploy.sample import sample_pair  # noqa: E402
 from las2.errors import InputError  # noqa: E402
 
+pytestmark = pytest.mark.slow  # ONNX export
+
 
 @pytest.fixture(scope="module")
 def dynamic_graph(model_s, tmp_path_factory):

@@ -10,6 +10,8 @@ from las2.errors import InputError
 from las2.train.config import ModelSection, load_config
 from las2.train.trainer import Trainer
 
+pytestmark = pytest.mark.slow  # training runs that resume from weights
+
 
 def test_shipped_weights_are_the_packaged_file():
     from las2.models.pretrained import default_weights

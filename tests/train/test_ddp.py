@@ -10,6 +10,8 @@ import pytest
 import torch
 from train_helpers import CLI, CONFIGS, REPO, losses
 
+pytestmark = pytest.mark.slow  # torchrun DDP processes
+
 ARGS = [
     str(CONFIGS / "cpu-tiny-stage1.yaml"),
     "steps=8",

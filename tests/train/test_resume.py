@@ -11,7 +11,7 @@ import pytest
 import torch
 from train_helpers import CONFIGS, REPO, cli_command, losses, run_cli
 
-pytestmark = pytest.mark.skipif(os.name != "posix", reason="needs POSIX signals")
+pytestmark = [pytest.mark.skipif(os.name != "posix", reason="needs POSIX signals"), pytest.mark.slow]
 
 # 40-step schedule, a checkpoint every 4 steps, TinyStereoNet at 64×128
 ARGS = [
