@@ -10,6 +10,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import (
+    PfmCalibDataset,
     Record,
     Sample,
     StereoDataset,
@@ -108,14 +109,9 @@ or
         raw = formats.read_png_uint16(gp)
         return raw.astype(np.float32) / np.float32(self.png_scale), raw > 0
 
-    def _read_nonocc(self, rec: Record, valid: np.ndarray) -> np.ndarray | None:
-        if rec.nonocc is None:
-            return None
-        return (formats.read_mask_png(self.path(rec.nonocc)) == 255) & valid
-
-    def _calib(self, rec: Record) -> dict[str, Any] | None:
-        c = rec.extra.get("calib")
-        return formats.read_calib(self.path(c)) if c else None
+    # the non-occlusion mask (PNG, 255 = non-occluded) and calib.txt are read as the Middlebury-style datasets do
+    _read_nonocc = PfmCalibDataset._read_nonocc
+    _calib = PfmCalibDataset._calib
 
 
 def write_fake(root: Path, samples: list[Sample]) -> None:
