@@ -52,8 +52,8 @@ def make_folders(left: Path, right: Path, folder: Path, pairs: int) -> tuple[Pat
 
 
 def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
-    from las2.commands.predict import write_outputs
     from las2.image_input import check_pair, to_rgb
+    from las2.outputs import write_outputs
 
     for left_path in sorted(left_dir.iterdir()):
         left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_dir / left_path.name)
@@ -63,8 +63,8 @@ def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
 
 
 def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
-    from las2.commands.predict import write_outputs
     from las2.image_input import check_pair, to_rgb
+    from las2.outputs import write_outputs
     from las2.pipeline import run_pipeline
 
     def read(left_path: Path):

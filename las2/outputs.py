@@ -118,3 +118,53 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     count = int(next(line.split()[2] for line in header.splitlines() if line.startswith("element vertex")))
     vertex = np.frombuffer(data, dtype=[("xyz", "<f4", 3), ("rgb", "u1", 3)], count=count, offset=end)
     return vertex["xyz"].copy(), vertex["rgb"].copy()
+
+
+def write_outputs(
+    out_dir: Path,
+    name: str,
+    kinds: list[str],
+    disparity,
+    confidence,
+    left_rgb=None,
+    intrinsics=None,
+    vmin: float | None = None,
+    vmax: float | None = None,
+    max_depth: float | None = None,
+) -> list[Path]:
+    """Write the requested files for one pair into ``out_dir``; returns the paths written.
+
+    ``kinds`` among ``pfm`` (``NAME_disp.pfm``), ``png16`` (KITTI 16-bit PNG ``NAME_disp.png``), ``npy``,
+    ``color`` (``NAME_color.png``, turbo between ``vmin`` and ``vmax``), ``conf`` (``NAME_conf.png``; skipped with a
+    warning when ``confidence`` is None) and ``ply`` (``NAME.ply``, points in metres from ``intrinsics``, coloured
+    by ``left_rgb``, nearer than ``max_depth``). ``disparity``: H×W float32 pixels.
+    """
+    written = []
+    for kind in kinds:
+        if kind == "pfm":
+            path = out_dir / f"{name}_disp.pfm"
+            save_pfm(path, disparity)
+        elif kind == "png16":
+            path = out_dir / f"{name}_disp.png"
+            save_png16(path, disparity)
+        elif kind == "npy":
+            path = out_dir / f"{name}_disp.npy"
+            save_npy(path, disparity)
+        elif kind == "color":
+            path = out_dir / f"{name}_color.png"
+            save_color(path, disparity, vmin, vmax)
+        elif kind == "conf":
+            if confidence is None:
+                warnings.warn("this model gives no confidence; skipping conf output", stacklevel=2)
+                continue
+            path = out_dir / f"{name}_conf.png"
+            save_confidence(path, confidence)
+        else:  # ply
+            from las2.camera import disparity_to_points
+
+            path = out_dir / f"{name}.ply"
+            points, index = disparity_to_points(disparity, intrinsics, max_depth)
+            colors = np.clip(np.asarray(left_rgb), 0, 255).astype(np.uint8).reshape(-1, 3)[index]
+            save_ply(path, points, colors)
+        written.append(path)
+    return written

@@ -30,9 +30,9 @@ def run(args: argparse.Namespace) -> int:
     import warnings
 
     from las2.commands.common import build_matcher, check_model_options, prepare_output_dir
-    from las2.commands.predict import write_outputs
     from las2.eval.benchmark_sets import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
+    from las2.outputs import write_outputs
 
     check_model_options(args)
     prepare_output_dir(args.output_dir)

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
 from las2.commands import rig as rig_options
 from las2.commands.common import add_model_arguments, build_matcher, output_names, prepare_output_dir, resolve_pairs
 from las2.commands.predict_options import add_scale_arguments, check_predict_args
 from las2.errors import InputError
-from las2.outputs import OUTPUT_KINDS
+from las2.outputs import OUTPUT_KINDS, write_outputs
 
 NAME = "predict"
 HELP = "predict disparity for a rectified stereo pair, or for folders / globs of pairs"
@@ -83,54 +82,6 @@ def intrinsics_from_args(args: argparse.Namespace):
             f"(missing: {', '.join('--' + m for m in missing)})"
         )
     return StereoIntrinsics(args.fx, args.fy or args.fx, args.cx, args.cy, args.baseline, args.doffs)
-
-
-def write_outputs(
-    out_dir: Path,
-    name: str,
-    kinds: list[str],
-    disparity,
-    confidence,
-    left_rgb=None,
-    intrinsics=None,
-    vmin: float | None = None,
-    vmax: float | None = None,
-    max_depth: float | None = None,
-) -> list[Path]:
-    """Write the requested outputs for one pair; returns the paths written."""
-    import numpy as np
-
-    from las2 import outputs
-
-    written = []
-    for kind in kinds:
-        if kind == "pfm":
-            path = out_dir / f"{name}_disp.pfm"
-            outputs.save_pfm(path, disparity)
-        elif kind == "png16":
-            path = out_dir / f"{name}_disp.png"
-            outputs.save_png16(path, disparity)
-        elif kind == "npy":
-            path = out_dir / f"{name}_disp.npy"
-            outputs.save_npy(path, disparity)
-        elif kind == "color":
-            path = out_dir / f"{name}_color.png"
-            outputs.save_color(path, disparity, vmin, vmax)
-        elif kind == "conf":
-            if confidence is None:
-                warnings.warn("this model gives no confidence; skipping conf output", stacklevel=2)
-                continue
-            path = out_dir / f"{name}_conf.png"
-            outputs.save_confidence(path, confidence)
-        else:  # ply
-            from las2.camera import disparity_to_points
-
-            path = out_dir / f"{name}.ply"
-            points, index = disparity_to_points(disparity, intrinsics, max_depth)
-            colors = np.clip(np.asarray(left_rgb), 0, 255).astype(np.uint8).reshape(-1, 3)[index]
-            outputs.save_ply(path, points, colors)
-        written.append(path)
-    return written
 
 
 def _check_first_image(args: argparse.Namespace, intrinsics, left_path: Path) -> None:

@@ -239,7 +239,7 @@ class RigPipeline:
         """``las2 predict``'s outputs for one pair, in the unrectified left frame with --unrectify (PLY excepted).
 
         The PLY uses the rectification's intrinsics (from Q) with --rectify, else ``intrinsics``."""
-        from las2.commands.predict import write_outputs
+        from las2.outputs import write_outputs
 
         disparity, confidence = result.disparity, result.confidence
         if self.rectifier is not None:
@@ -272,7 +272,7 @@ class RigPipeline:
         from tqdm import tqdm
 
         from las2.commands.common import check_number, prepare_output_dir
-        from las2.commands.predict import write_outputs
+        from las2.outputs import write_outputs
         from las2.video import FOURCC, StereoFrames, predict_video
 
         check_number(args.max_frames, "--max-frames", ge=1)
