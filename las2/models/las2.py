@@ -15,6 +15,7 @@ export); none has parameters, so the state dict is the same whichever is in use.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, NamedTuple
 
 import torch
@@ -25,6 +26,7 @@ from las2.models.aggregation import CostAggregation
 from las2.models.confidence import confidence_map
 from las2.models.cost_volume import CORRELATION_METHODS, Correlation
 from las2.models.neck import FeatureNet
+from las2.models.records import ModelRecord, register
 from las2.models.upsampling import ContextUpsampler, SoftArgmax, build_context_head
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -275,9 +277,6 @@ LAS2_L = LAS2Config("las2-l", (8, 16, 32), 8.0)
 
 
 # Records: the facts las2 keeps about each model (see las2.models.records) ------------------------------------
-from functools import partial  # noqa: E402
-
-from las2.models.records import ModelRecord, register  # noqa: E402
 
 
 def _record(config: LAS2Config, label: str, agg_blocks: int, about: str, shipped: str | None = None) -> ModelRecord:

@@ -28,6 +28,7 @@ from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
 from las2.models.layers import ConvNormAct, instance_norm
 from las2.models.lookup import GatherEncoding, GridSampleEncoding, PixelRowEncoding, column_index
 from las2.models.neck import FeatureNet
+from las2.models.records import ModelRecord, register
 from las2.models.update import ChannelAttention, ContextNet, MergedGateUpdateBlock, SpatialAttention, UpdateBlock
 from las2.models.upsampling import context_upsample, disparity_regression
 
@@ -124,7 +125,7 @@ class LAS2H(nn.Module):
     ``iters=0`` in test mode, this raises :class:`~las2.errors.InputError` (a ValueError).
 
     ``frozen_modules`` names top-level children kept in eval mode by :meth:`train` (see
-    :func:`las2.models.init.freeze_base`); ``init_report`` records an initialisation from LAS2-M.
+    :func:`las2.models.shared_base.freeze_base`); ``init_report`` records an initialisation from LAS2-M.
 
     One forward, swappable components (RAFT-Stereo's correlation implementations, timm's exportable layers): the
     pass calls ``encoding`` (group-wise volume, aggregation input, lookup pyramids), ``regression`` (soft-argmax),
@@ -141,7 +142,7 @@ class LAS2H(nn.Module):
         self.iters = check_iters(config.iters if iters is None else iters)
         self.num_disp = config.max_disp // 4
         self.frozen_modules: tuple[str, ...] = ()
-        self.init_report = None  # an las2.models.init.InitReport when built with init_from
+        self.init_report = None  # an las2.models.shared_base.InitReport when built with init_from
         self.normalize = ImageNormalizer()
         taps = torch.linspace(-config.radius, config.radius, 2 * config.radius + 1)
         self.register_buffer("dx", taps.view(1, 1, -1, 1), persistent=False)
@@ -287,7 +288,6 @@ class LAS2H(nn.Module):
 
 
 # Record: the facts las2 keeps about LAS2-H (see las2.models.records) -----------------------------------------
-from las2.models.records import ModelRecord, register  # noqa: E402
 
 
 def build_las2_h(iters: int = 4) -> LAS2H:
