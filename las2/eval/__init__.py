@@ -7,7 +7,7 @@
 - :mod:`las2.eval.confidence`: the per-image and mean confidence figures of ``las2 eval --confidence``.
 - :mod:`las2.eval.benchmark_sets`: ``load_benchmark(name, root)`` over :mod:`las2.data.readers`.
 - :mod:`las2.eval.matchers`: ``GroundTruthRangeSGBM`` (SGBM searching each image's ground-truth range).
-- :mod:`las2.eval.outputs`, :mod:`las2.eval.visualize`: JSON / markdown / CSV, disparity and error images.
+- :mod:`las2.eval.result_files`, :mod:`las2.eval.visualize`: JSON / markdown / CSV, disparity and error images.
 - :mod:`las2.eval.latency`: ``measure_latency(...)``, the protocol behind ``las2 bench``.
 - :mod:`las2.eval.plot`: accuracy against latency (``las2 report``; needs matplotlib).
 

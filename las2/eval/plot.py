@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from las2.errors import InputError
-from las2.eval.outputs import BENCHMARK_ORDER
+from las2.eval.result_files import BENCHMARK_ORDER
 from las2.eval.protocol import metric_label
 
 
