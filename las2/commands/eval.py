@@ -71,8 +71,8 @@ def run(args: argparse.Namespace) -> int:
     from las2.commands.common import MAX_DISPARITY, build_matcher, check_model_options, check_number, prepare_output_dir
     from las2.errors import InputError
     from las2.eval.benchmark_sets import load_benchmark
-    from las2.eval.result_files import markdown_tables, summary_text, write_all
     from las2.eval.protocol import get_protocol
+    from las2.eval.result_files import markdown_tables, summary_text, write_all
     from las2.eval.runner import evaluate
 
     if args.limit is not None and args.limit < 1:

@@ -30,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     from las2.errors import InputError
-    from las2.eval.result_files import markdown_tables
     from las2.eval.plot import plot_accuracy_latency, points_without_latency, split_records
+    from las2.eval.result_files import markdown_tables
 
     docs = []
     for path in args.files:

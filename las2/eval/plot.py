@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from las2.errors import InputError
-from las2.eval.result_files import BENCHMARK_ORDER
 from las2.eval.protocol import metric_label
+from las2.eval.result_files import BENCHMARK_ORDER
 
 
 def split_records(docs: Sequence[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:

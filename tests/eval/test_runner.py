@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from las2.errors import DatasetError, InputError
-from las2.eval.result_files import markdown_tables, summary_text, write_all
 from las2.eval.protocol import get_protocol
+from las2.eval.result_files import markdown_tables, summary_text, write_all
 from las2.eval.runner import evaluate, scoring_mask
 
 
