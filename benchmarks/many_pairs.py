@@ -51,21 +51,10 @@ def make_folders(left: Path, right: Path, folder: Path, pairs: int) -> tuple[Pat
     return dirs
 
 
-def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
+def _steps(matcher, right_dir: Path, out: Path):
+    """The read / infer / write steps of one pair, shared by both ways of running them."""
     from las2.image_input import check_pair, to_rgb
     from las2.outputs import write_outputs
-
-    for left_path in sorted(left_dir.iterdir()):
-        left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_dir / left_path.name)
-        check_pair(left_rgb, right_rgb)
-        result = matcher.predict(left_rgb, right_rgb)
-        write_outputs(out, left_path.stem, ["pfm", "color"], result.disparity, result.confidence, left_rgb)
-
-
-def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
-    from las2.image_input import check_pair, to_rgb
-    from las2.outputs import write_outputs
-    from las2.pipeline import run_pipeline
 
     def read(left_path: Path):
         left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_dir / left_path.name)
@@ -78,15 +67,27 @@ def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
     def write(left_path, pair, result):
         write_outputs(out, left_path.stem, ["pfm", "color"], result.disparity, result.confidence, pair[0])
 
-    run_pipeline(sorted(left_dir.iterdir()), read, infer, write)
+    return read, infer, write
 
 
-def throughput(args: argparse.Namespace, matcher, left: Path, right: Path) -> dict:
+def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
+    read, infer, write = _steps(matcher, right_dir, out)
+    for left_path in sorted(left_dir.iterdir()):
+        pair = read(left_path)
+        write(left_path, pair, infer(pair))
+
+
+def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
+    from las2.pipeline import run_pipeline
+
+    run_pipeline(sorted(left_dir.iterdir()), *_steps(matcher, right_dir, out))
+
+
+def throughput(args: argparse.Namespace, matcher, left: Path, right: Path, pair) -> dict:
     rows: dict[str, list[float]] = {"one at a time": [], "pipelined": []}
     with tempfile.TemporaryDirectory() as tmp:
         left_dir, right_dir = make_folders(left, right, Path(tmp) / "in", args.pairs)
-        warm = matcher.predict(np.asarray(_rgb(left)), np.asarray(_rgb(right)))
-        del warm
+        matcher.predict(*pair)  # warm-up
         for rep in range(args.reps):
             for name, run in (("one at a time", run_serial), ("pipelined", run_pipelined)):
                 out = Path(tmp) / f"out-{rep}-{name[:3]}"
@@ -101,8 +102,8 @@ def throughput(args: argparse.Namespace, matcher, left: Path, right: Path) -> di
     return {name: {"pairs_per_s_best": max(v), "pairs_per_s_each": v} for name, v in rows.items()}
 
 
-def memory(args: argparse.Namespace, matcher, left: Path, right: Path) -> dict:
-    left_rgb, right_rgb = np.asarray(_rgb(left)), np.asarray(_rgb(right))
+def memory(args: argparse.Namespace, matcher, left: Path, right: Path, pair) -> dict:
+    left_rgb, right_rgb = pair
     trace = []
     for i in range(args.predictions):
         matcher.predict(left_rgb, right_rgb)
@@ -119,12 +120,6 @@ def memory(args: argparse.Namespace, matcher, left: Path, right: Path) -> dict:
         "growth_after_warmup_mb": max(after) - trace[args.warmup - 1],
         "slope_mb_per_1000": slope,
     }
-
-
-def _rgb(path: Path):
-    from las2.image_input import to_rgb
-
-    return to_rgb(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,19 +142,21 @@ def main(argv: list[str] | None = None) -> int:
     right = Path(args.right or Path(args.root) / KITTI_PAIR[1])
 
     from las2.api import StereoMatcher
+    from las2.image_input import to_rgb
 
     matcher = StereoMatcher(
         args.model, device="cpu", threads=args.threads, optimize=args.optimize, precision=args.precision
     )
+    pair = (to_rgb(left), to_rgb(right))
     started = rss_mb()
-    result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right)
+    result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right, pair)
     result.update(
         mode=args.mode,
         model=args.model,
         optimize=args.optimize,
         precision=args.precision,
         threads=args.threads,
-        size=list(np.asarray(_rgb(left)).shape[:2]),
+        size=list(pair[0].shape[:2]),
         rss_after_model_mb=started,
     )
     print(json.dumps(result, indent=2))

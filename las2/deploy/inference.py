@@ -185,7 +185,7 @@ class InferenceModel(nn.Module):
             raise ValueError("an inference model only has the test-mode output (use the original model to train)")
         with torch.no_grad():
             if iters is not None:
-                kwargs["iters"] = _check_takes_iters(self.model, self.model.forward, iters)
+                kwargs["iters"] = _check_iterative(self.model, iters)
             return self.model(self._prepare(left), self._prepare(right), test_mode=True, **kwargs)
 
     @torch.no_grad()
@@ -195,11 +195,11 @@ class InferenceModel(nn.Module):
         if infer is None:
             raise TypeError(f"{type(self.model).__name__} has no infer(left, right) → (disparity, confidence)")
         if iters is not None:
-            kwargs["iters"] = _check_takes_iters(self.model, infer, iters)
+            kwargs["iters"] = _check_iterative(self.model, iters)
         return infer(self._prepare(left), self._prepare(right), **kwargs)
 
 
-def _check_takes_iters(model: nn.Module, method: Any, iters: int) -> int:
+def _check_iterative(model: nn.Module, iters: int) -> int:
     """``iters`` for an iterative model, else ValueError (feed-forward models have no iterations)."""
     from las2.models.records import is_iterative
 
