@@ -14,8 +14,9 @@ Usage::
 Variants: ``fp32``; ``bf16`` (CPU autocast); ``bf16_cl`` (bf16 + channels-last inputs and weights, what
 ``model.channels_last: true`` trains with); ``bf16_cl_compile`` (also ``torch.compile`` of the model); a ``before_``
 prefix (``before_bf16``) differentiates the cost volume with plain autograd, as training did before
-:class:`las2.models.cost_volume._CorrelationFunction`. Prints one JSON object: per variant the median
-seconds of data-free step parts and samples per hour.
+:class:`las2.models.cost_volume._CorrelationFunction`; a ``direct`` part (``bf16_cl_direct``) runs the
+aggregation's 1×k strip convolutions as they are instead of transposed (``use_training_components``).
+Prints one JSON object: per variant the median seconds of data-free step parts and samples per hour.
 """
 
 from __future__ import annotations
@@ -34,9 +35,11 @@ def _build(name: str, variant: str):
 
     model = las2.create_model(name)
     model.train()
-    if "before" in variant.split("_"):  # the step as it was: autograd through the cost volume, NCHW
-        model.correlation_backward = "autograd"
     parts = variant.split("_")
+    if "before" in parts:  # the step as it was: autograd through the cost volume, NCHW
+        model.correlation_backward = "autograd"
+    if "direct" not in parts:  # what the trainer runs (transposed horizontal strips on the CPU)
+        model.use_training_components("cpu")
     if "cl" in parts:
         model = model.to(memory_format=torch.channels_last)
     runner = model

@@ -3,9 +3,24 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.models.layers import FasterNetResidual
+
+STRIP_MODES = ("direct", "transposed")
+
+
+def horizontal_strip_transposed(conv: nn.Conv2d, x: Tensor) -> Tensor:
+    """A depthwise 1×k convolution ``conv`` applied as the k×1 convolution of the transposed map.
+
+    Same values as ``conv(x)`` up to float summation order. On the CPU the backward of a 1×k depthwise
+    convolution is several times slower than that of a k×1 one (oneDNN), so training runs the horizontal strips
+    this way. x: B×C×h×w → B×C×h×w (its strides are those of a transposed tensor).
+    """
+    pad_y, pad_x = conv.padding  # type: ignore[misc]
+    weight = conv.weight.transpose(2, 3)
+    return F.conv2d(x.transpose(2, 3), weight, conv.bias, padding=(pad_x, pad_y), groups=conv.groups).transpose(2, 3)
 
 
 class StripAttention(nn.Module):
@@ -17,6 +32,10 @@ class StripAttention(nn.Module):
     Args (forward):
         cost: B×dim×h×w aggregation features.
         guide: B×guide_dim×h×w left-image features at the same resolution.
+
+    ``strip_mode`` (a component switch, no weights): ``"direct"`` (the reference) runs the 1×k convolutions as
+    they are; ``"transposed"`` runs them with :func:`horizontal_strip_transposed` (faster backward on the CPU;
+    what training uses).
     """
 
     def __init__(self, dim: int, guide_dim: int) -> None:
@@ -26,12 +45,16 @@ class StripAttention(nn.Module):
             self.add_module(f"conv{index}_1", nn.Conv2d(dim, dim, (1, k), padding=(0, k // 2), groups=dim))
             self.add_module(f"conv{index}_2", nn.Conv2d(dim, dim, (k, 1), padding=(k // 2, 0), groups=dim))
         self.conv3 = nn.Conv2d(dim, dim, 1)
+        self.strip_mode = "direct"
+
+    def _horizontal(self, conv: nn.Conv2d, x: Tensor) -> Tensor:
+        return horizontal_strip_transposed(conv, x) if self.strip_mode == "transposed" else conv(x)
 
     def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
         a = self.conv0(guide)
-        b7 = self.conv0_2(self.conv0_1(a))
-        b11 = self.conv1_2(self.conv1_1(a))
-        b21 = self.conv2_2(self.conv2_1(a))
+        b7 = self.conv0_2(self._horizontal(self.conv0_1, a))
+        b11 = self.conv1_2(self._horizontal(self.conv1_1, a))
+        b21 = self.conv2_2(self._horizontal(self.conv2_1, a))
         return self.conv3(a + b7 + b11 + b21) * cost
 
 
@@ -78,9 +101,22 @@ class CostAggregation(nn.Module):
         self.att2 = StripAttention(2 * c, guide_channels[1])
         self.att4 = StripAttention(4 * c, guide_channels[2])
 
+    def set_strip_mode(self, mode: str) -> None:
+        """``strip_mode`` of the three attention blocks (:class:`StripAttention`): ``"direct"`` or ``"transposed"``."""
+        if mode not in STRIP_MODES:
+            raise ValueError(f"strip mode must be one of {STRIP_MODES}, got {mode!r}")
+        for attention in (self.att0, self.att2, self.att4):
+            attention.strip_mode = mode
+
     def forward(self, cost: Tensor, left_features: list[Tensor]) -> Tensor:
         x = self.att0(self.conv0(cost), left_features[0])
         t2 = self.att2(self.conv2(self.conv1(x)), left_features[1])
         t4 = self.att4(self.conv4(self.conv3(t2)), left_features[2])
         t5 = torch.relu(self.conv5(t4) + self.redir2(t2))
         return torch.relu(self.conv6(t5) + self.redir1(x))
+
+
+def use_training_strips(aggregation: CostAggregation, device_type: str) -> None:
+    """The strip mode training uses on ``device_type``: ``"transposed"`` on the CPU (faster backward), else
+    ``"direct"``."""
+    aggregation.set_strip_mode("transposed" if device_type == "cpu" else "direct")

@@ -42,15 +42,23 @@ def _correlation(left: Tensor, right: Tensor, num_disp: int) -> Tensor:
     return torch.stack(slices, dim=1).contiguous()
 
 
+BAND_BACKWARD_ELEMENTS = 1 << 22  # band-matrix elements per chunk of rows in the backward (16 MB in fp32)
+
+
 class _CorrelationFunction(torch.autograd.Function):
     """:func:`correlation_volume` with a hand-written backward (training only; the forward is the same code).
 
     Autograd's own backward of the 48 shifted products materialises, per disparity, the expanded mean
     gradient, both product gradients, a zero-padded slice gradient and an accumulation, about eight passes
-    over a B×C×h×w tensor. Here each disparity costs two fused ``addcmul_`` into fp32 accumulators:
+    over a B×C×h×w tensor. Here the sums over the hypotheses are two batched GEMMs per image row, accumulated
+    in fp32 (fp64 for fp64 inputs):
 
     ∂L/∂left[b, c, y, x] = Σ_d g[b, d, y, x] · right[b, c, y, x − d] / C
     ∂L/∂right[b, c, y, x − d] += g[b, d, y, x] · left[b, c, y, x] / C      (x ≥ d)
+
+    For row y the gradient is written into a w × (w + D) band matrix G_y with G_y[x, x − d + D] = g[d, y, x] / C;
+    then ∂left_y = G_y · [0_D; right_y] and ∂right_y = (G_yᵀ · left_y) without its first D rows (the right
+    pixels x − d < 0, which the forward reads as zeros).
     """
 
     @staticmethod
@@ -62,22 +70,33 @@ class _CorrelationFunction(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
         left, right = ctx.saved_tensors
-        channels, width = left.shape[1], left.shape[-1]
-        g = grad.float() / channels
-        left32, right32 = left.float(), right.float()
-        grad_left = torch.zeros_like(left32) if ctx.needs_input_grad[0] else None
-        grad_right = torch.zeros_like(right32) if ctx.needs_input_grad[1] else None
-        for d in range(min(ctx.num_disp, width)):
-            g_d = g[:, d : d + 1, :, d:]  # B×1×h×(w−d), broadcast over channels
+        b, channels, h, width = left.shape
+        d = ctx.num_disp
+        acc = torch.promote_types(left.dtype, torch.float32)
+        n_rows, wide = b * h, width + d
+        g_rows = (grad.to(acc) / channels).permute(0, 2, 3, 1).reshape(n_rows, width, d).flip(-1)
+        left_rows = left.to(acc).permute(0, 2, 3, 1).reshape(n_rows, width, channels)
+        right_rows = right.to(acc).permute(0, 2, 3, 1).reshape(n_rows, width, channels)
+        grad_left = left_rows.new_empty(n_rows, width, channels) if ctx.needs_input_grad[0] else None
+        grad_right = left_rows.new_empty(n_rows, width, channels) if ctx.needs_input_grad[1] else None
+        chunk = max(1, BAND_BACKWARD_ELEMENTS // (width * wide))
+        for r0 in range(0, n_rows, chunk):
+            r1 = min(n_rows, r0 + chunk)
+            band = g_rows.new_zeros(r1 - r0, width, wide)
+            # band[r, x, x + 1 + k] = g[d = D − 1 − k, y, x]: column x − d + D
+            band.as_strided((r1 - r0, width, d), (width * wide, wide + 1, 1), 1).copy_(g_rows[r0:r1])
             if grad_left is not None:
-                grad_left[..., d:].addcmul_(g_d, right32[..., : width - d])
+                torch.bmm(band[:, :, d:], right_rows[r0:r1], out=grad_left[r0:r1])
             if grad_right is not None:
-                grad_right[..., : width - d].addcmul_(g_d, left32[..., d:])
-        return (
-            None if grad_left is None else grad_left.to(left.dtype),
-            None if grad_right is None else grad_right.to(right.dtype),
-            None,
-        )
+                torch.bmm(band.transpose(1, 2)[:, d:], left_rows[r0:r1], out=grad_right[r0:r1])
+
+        def to_input(rows: Tensor | None, like: Tensor) -> Tensor | None:
+            if rows is None:
+                return None
+            out = rows.view(b, h, width, channels).permute(0, 3, 1, 2).to(like.dtype)
+            return out.contiguous() if like.is_contiguous() else out
+
+        return to_input(grad_left, left), to_input(grad_right, right), None
 
 
 def _trace_or_compile() -> bool:

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from las2.models.aggregation import CostAggregation
+from las2.models.aggregation import CostAggregation, use_training_strips
 from las2.models.confidence import confidence_map
 from las2.models.cost_volume import CORRELATION_METHODS, Correlation
 from las2.models.neck import FeatureNet
@@ -165,6 +165,15 @@ class LAS2(nn.Module):
     @correlation_backward.setter
     def correlation_backward(self, value: str) -> None:
         self.correlation.backward = value
+
+    def use_training_components(self, device_type: str) -> None:
+        """Swap in the training variants of the components, in place (weights and state-dict keys unchanged).
+
+        On the CPU (``device_type == "cpu"``) the cost aggregation's horizontal strip convolutions run transposed
+        (:func:`las2.models.aggregation.horizontal_strip_transposed`: the same function up to float summation
+        order, with a several times faster backward). Called by :class:`las2.train.trainer.Trainer`.
+        """
+        use_training_strips(self.cost_agg, device_type)
 
     def use_inference_components(self, options: Any) -> None:
         """Swap in the inference variants of the components, in place (the weights are not touched).

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.errors import InputError
-from las2.models.aggregation import CostAggregation
+from las2.models.aggregation import CostAggregation, use_training_strips
 from las2.models.confidence import confidence_map
 from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
 from las2.models.layers import ConvNormAct, instance_norm
@@ -167,6 +167,11 @@ class LAS2H(nn.Module):
         for name in self.frozen_modules:
             getattr(self, name).eval()
         return self
+
+    def use_training_components(self, device_type: str) -> None:
+        """The trainer's components, in place (state-dict keys unchanged); as
+        :meth:`las2.models.las2.LAS2.use_training_components`."""
+        use_training_strips(self.cost_agg, device_type)
 
     def use_inference_components(self, options: Any) -> None:
         """Swap in the inference components that ``options`` (an :class:`las2.deploy.inference.InferenceOptions`)

@@ -131,6 +131,8 @@ class Trainer:
         model = model.to(info.device)
         if cfg.model.channels_last:
             model = model.to(memory_format=torch.channels_last)
+        if hasattr(model, "use_training_components"):
+            model.use_training_components(info.device.type)
         if cfg.model.sync_bn and info.distributed:
             if info.device.type == "cuda":
                 model = nn.SyncBatchNorm.convert_sync_batchnorm(model)

@@ -40,6 +40,20 @@ def test_fused_backward_matches_autograd(channels_last: bool, num_disp: int) -> 
     torch.testing.assert_close(new[2].double(), ref[2], rtol=1e-6, atol=1e-6)
 
 
+def test_fused_backward_in_row_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Band matrices built a few image rows at a time give the gradients of one pass over all rows."""
+    import las2.models.cost_volume as cost_volume
+
+    torch.manual_seed(3)
+    left, right = torch.randn(2, 6, 5, 9, dtype=torch.float64), torch.randn(2, 6, 5, 9, dtype=torch.float64)
+    grad = torch.randn(2, 4, 5, 9, dtype=torch.float64)
+    ref = _grads("autograd", left, right, grad, 4)
+    monkeypatch.setattr(cost_volume, "BAND_BACKWARD_ELEMENTS", 3 * 9 * 13)  # 3 of the 10 rows per chunk
+    new = _grads("fused", left, right, grad, 4)
+    torch.testing.assert_close(new[1], ref[1], rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(new[2], ref[2], rtol=1e-9, atol=1e-9)
+
+
 def test_fused_backward_gradcheck() -> None:
     torch.manual_seed(1)
     left = torch.randn(1, 3, 2, 6, dtype=torch.float64, requires_grad=True)

@@ -12,6 +12,7 @@ from las2.models.cost_volume import correlation_volume
 from las2.models.upsampling import context_upsample
 
 PARAMS = {"las2-s": 6_040_420, "las2-m": 10_385_044, "las2-l": 27_099_988}
+CL = torch.channels_last
 ENTRIES = {"las2-s": 336, "las2-m": 504, "las2-l": 728}
 
 
@@ -179,6 +180,44 @@ def test_correlation_backward_reaches_the_component() -> None:
         grads[backward] = weight.grad.clone()
     assert grads["fused"].abs().max() > 0
     torch.testing.assert_close(grads["fused"], grads["autograd"], rtol=1e-3, atol=1e-6)
+
+
+def test_training_components_switch_the_strips_and_keep_the_keys() -> None:
+    """On the CPU the trainer's components turn on the transposed horizontal strips of every attention block;
+    on CUDA the strips stay direct; the state-dict keys never change."""
+    model = las2.create_model("las2-s")
+    keys = list(model.state_dict())
+    blocks = (model.cost_agg.att0, model.cost_agg.att2, model.cost_agg.att4)
+    model.use_training_components("cuda")
+    assert {block.strip_mode for block in blocks} == {"direct"}
+    model.use_training_components("cpu")
+    assert {block.strip_mode for block in blocks} == {"transposed"}
+    assert list(model.state_dict()) == keys
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_transposed_strips_are_the_same_function(channels_last: bool) -> None:
+    """Strip attention with transposed 1×k convolutions: the outputs and every gradient of the direct form
+    (float64, so that only the summation order could differ)."""
+    from las2.models.aggregation import StripAttention
+
+    torch.manual_seed(0)
+    direct = StripAttention(16, 8).double()
+    transposed = StripAttention(16, 8).double()
+    transposed.load_state_dict(direct.state_dict())
+    transposed.strip_mode = "transposed"
+    cost, guide = torch.randn(2, 16, 12, 40, dtype=torch.float64), torch.randn(2, 8, 12, 40, dtype=torch.float64)
+    if channels_last:
+        cost, guide = cost.contiguous(memory_format=CL), guide.contiguous(memory_format=CL)
+    results = []
+    for block in (direct, transposed):
+        c, g = cost.clone().requires_grad_(True), guide.clone().requires_grad_(True)
+        out = block(c, g)
+        out.square().mean().backward()
+        results.append([out.detach(), c.grad, g.grad] + [p.grad for p in block.parameters()])
+    assert results[0][-1].abs().max() > 0
+    for got, want in zip(results[1], results[0], strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize(
