@@ -71,10 +71,11 @@ class _CorrelationFunction(torch.autograd.Function):
     def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
         left, right = ctx.saved_tensors
         b, channels, h, width = left.shape
-        d = ctx.num_disp
+        num_disp = ctx.num_disp
         acc = torch.promote_types(left.dtype, torch.float32)
-        n_rows, wide = b * h, width + d
-        g_rows = (grad.to(acc) / channels).permute(0, 2, 3, 1).reshape(n_rows, width, d).flip(-1)
+        n_rows, wide = b * h, width + num_disp
+        # per image row: the gradient at (x, hypothesis k = D − 1 − d), the order of the band's columns
+        g_rows = (grad.to(acc) / channels).permute(0, 2, 3, 1).reshape(n_rows, width, num_disp).flip(-1)
         left_rows = left.to(acc).permute(0, 2, 3, 1).reshape(n_rows, width, channels)
         right_rows = right.to(acc).permute(0, 2, 3, 1).reshape(n_rows, width, channels)
         grad_left = left_rows.new_empty(n_rows, width, channels) if ctx.needs_input_grad[0] else None
@@ -83,12 +84,12 @@ class _CorrelationFunction(torch.autograd.Function):
         for r0 in range(0, n_rows, chunk):
             r1 = min(n_rows, r0 + chunk)
             band = g_rows.new_zeros(r1 - r0, width, wide)
-            # band[r, x, x + 1 + k] = g[d = D − 1 − k, y, x]: column x − d + D
-            band.as_strided((r1 - r0, width, d), (width * wide, wide + 1, 1), 1).copy_(g_rows[r0:r1])
-            if grad_left is not None:
-                torch.bmm(band[:, :, d:], right_rows[r0:r1], out=grad_left[r0:r1])
+            # band[r, x, x + 1 + k] = g[d = D − 1 − k, y, x], i.e. column x − d + D
+            band.as_strided((r1 - r0, width, num_disp), (width * wide, wide + 1, 1), 1).copy_(g_rows[r0:r1])
+            if grad_left is not None:  # columns < D meet the zero rows [0_D; right]: skipped
+                torch.bmm(band[:, :, num_disp:], right_rows[r0:r1], out=grad_left[r0:r1])
             if grad_right is not None:
-                torch.bmm(band.transpose(1, 2)[:, d:], left_rows[r0:r1], out=grad_right[r0:r1])
+                torch.bmm(band.transpose(1, 2)[:, num_disp:], left_rows[r0:r1], out=grad_right[r0:r1])
 
         def to_input(rows: Tensor | None, like: Tensor) -> Tensor | None:
             if rows is None:
