@@ -13,9 +13,10 @@ Usage::
 
 Variants: ``fp32``; ``bf16`` (CPU autocast); ``bf16_cl`` (bf16 + channels-last inputs and weights, what
 ``model.channels_last: true`` trains with); ``bf16_cl_compile`` (also ``torch.compile`` of the model); a ``before_``
-prefix (``before_bf16``) differentiates the cost volume with plain autograd, as training did before
-:class:`las2.models.cost_volume._CorrelationFunction`; a ``direct`` part (``bf16_cl_direct``) runs the
-aggregation's 1×k strip convolutions as they are instead of transposed (``use_training_components``).
+prefix (``before_bf16``) differentiates the cost volume with plain autograd and runs the strips directly, as
+training did before :class:`las2.models.cost_volume._CorrelationFunction`; a ``direct`` part
+(``bf16_cl_direct``) runs the aggregation's 1×k strip convolutions as they are instead of transposed
+(``use_training_components``).
 Prints one JSON object: per variant the median seconds of data-free step parts and samples per hour.
 """
 
@@ -38,7 +39,7 @@ def _build(name: str, variant: str):
     parts = variant.split("_")
     if "before" in parts:  # the step as it was: autograd through the cost volume, NCHW
         model.correlation_backward = "autograd"
-    if "direct" not in parts:  # what the trainer runs (transposed horizontal strips on the CPU)
+    if "direct" not in parts and "before" not in parts:  # what the trainer runs (transposed strips on the CPU)
         model.use_training_components("cpu")
     if "cl" in parts:
         model = model.to(memory_format=torch.channels_last)

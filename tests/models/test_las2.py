@@ -12,8 +12,8 @@ from las2.models.cost_volume import correlation_volume
 from las2.models.upsampling import context_upsample
 
 PARAMS = {"las2-s": 6_040_420, "las2-m": 10_385_044, "las2-l": 27_099_988}
-CL = torch.channels_last
 ENTRIES = {"las2-s": 336, "las2-m": 504, "las2-l": 728}
+CL = torch.channels_last
 
 
 @pytest.mark.parametrize("name", sorted(PARAMS))
