@@ -5,11 +5,13 @@ A checkpoint is a ``torch.save`` of plain containers and tensors (loadable with 
 ``format`` ("las2-train"), ``version``, ``step`` (optimiser steps done), ``model`` (state dict),
 ``optimizer``, ``scheduler`` (:class:`OneCycleSchedule` fields), ``data`` (``epoch``, ``offset``: samples of
 the epoch already consumed per process, ``world_size``), ``rng`` (one entry per process: torch, CUDA, numpy and
-Python states as tensors), ``teacher`` (stage-2 EMA / copy teacher state dict or None), ``scaler`` (fp16 AMP),
-``config`` (the resolved YAML text).
+Python states as tensors), ``teacher`` (stage-2 EMA / copy teacher state dict or None), ``ema`` (the
+student's weight average when ``ema.decay`` > 0, else None), ``scaler`` (fp16 AMP), ``config`` (the resolved
+YAML text).
 
 Files in the run folder: ``last.pt`` (the newest), ``step-00001000.pt`` (periodic, the newest ``keep``
-kept) and ``last.safetensors`` (model weights only, for ``las2.create_model(name, weights=...)``).
+kept), ``last.safetensors`` (model weights only, for ``las2.create_model(name, weights=...)``) and, with a
+weight average, ``ema.safetensors`` (its weights).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ FORMAT = "las2-train"
 VERSION = 1
 LAST = "last.pt"
 LAST_WEIGHTS = "last.safetensors"
+EMA_WEIGHTS = "ema.safetensors"
 
 
 def save_atomic(obj: Any, path: str | Path) -> None:
@@ -117,15 +120,23 @@ def restore_rng(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def read_model_state(path: str | Path) -> dict[str, torch.Tensor]:
-    """Model weights from a ``las2 train`` checkpoint, a ``.safetensors`` file or a ``.pth`` state dict."""
+def read_model_state(path: str | Path, ema: bool = False) -> dict[str, torch.Tensor]:
+    """Model weights from a ``las2 train`` checkpoint, a ``.safetensors`` file or a ``.pth`` state dict.
+
+    ``ema``: the weight average stored in a ``las2 train`` checkpoint instead of its model (CheckpointError
+    when it holds none, or when ``path`` is not such a checkpoint)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"weights file not found: {path}")
     from las2.models.weights import load_checkpoint_file
 
     obj = load_checkpoint_file(path, what="weights")
-    if isinstance(obj, dict) and obj.get("format") == FORMAT:
+    is_train_checkpoint = isinstance(obj, dict) and obj.get("format") == FORMAT
+    if ema:
+        if not is_train_checkpoint or obj.get("ema") is None:
+            raise CheckpointError(f"{path} holds no weight average (train with ema.decay > 0)")
+        return obj["ema"]
+    if is_train_checkpoint:
         return obj["model"]
     for key in ("model", "state_dict"):
         if isinstance(obj, dict) and isinstance(obj.get(key), dict):

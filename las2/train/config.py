@@ -125,6 +125,15 @@ class TeacherSection:
 
 
 @dataclass
+class EmaSection:
+    """Weight average of the student (:class:`las2.train.ema.ModelEma`): after every optimiser step
+    ``θ_EMA ← decay·θ_EMA + (1 − decay)·θ``. 0 (the default) keeps none. When kept, checkpoints store it
+    (``ema``) and ``ema.safetensors`` holds its weights beside ``last.safetensors``."""
+
+    decay: float = 0.0
+
+
+@dataclass
 class ValSection:
     """Periodic validation every ``every`` steps (0 = never) on ``datasets`` (specs as in ``data.train``)."""
 
@@ -171,6 +180,7 @@ class TrainConfig:
     optim: OptimSection = field(default_factory=OptimSection)
     loss: LossSection = field(default_factory=LossSection)
     teacher: TeacherSection = field(default_factory=TeacherSection)
+    ema: EmaSection = field(default_factory=EmaSection)
     val: ValSection = field(default_factory=ValSection)
     log: LogSection = field(default_factory=LogSection)
     checkpoint: CheckpointSection = field(default_factory=CheckpointSection)
@@ -188,6 +198,8 @@ class TrainConfig:
             raise InputError(f"amp must be one of {AMP_MODES} (got {self.amp!r})")
         if self.teacher.mode not in TEACHER_MODES:
             raise InputError(f"teacher.mode must be one of {TEACHER_MODES} (got {self.teacher.mode!r})")
+        if not 0.0 <= float(self.ema.decay) < 1.0:
+            raise InputError(f"ema.decay must be in [0, 1), 0 for no weight average (got {self.ema.decay})")
         if self.loss.type not in LOSS_TYPES:
             raise InputError(f"loss.type must be one of {LOSS_TYPES} (got {self.loss.type!r})")
         if len(self.data.crop) != 2 or any(int(c) <= 0 or int(c) % 32 for c in self.data.crop):
@@ -373,7 +385,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
 
 def _coerce(cfg: TrainConfig) -> None:
     """Turn YAML scalars into the declared numeric types (``lr: 2e-4`` parses as a string in YAML 1.1)."""
-    for section in (cfg, cfg.model, cfg.data, cfg.batch, cfg.optim, cfg.loss, cfg.teacher, cfg.val, cfg.log):
+    for section in (cfg, cfg.model, cfg.data, cfg.batch, cfg.optim, cfg.loss, cfg.teacher, cfg.ema, cfg.val, cfg.log):
         for f in dataclasses.fields(section):
             value = getattr(section, f.name)
             kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")

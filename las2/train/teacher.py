@@ -17,6 +17,8 @@ import copy
 import torch
 from torch import nn
 
+from las2.train.ema import ema_update
+
 
 class Teacher:
     """Holds the teacher network and updates it after each student step."""
@@ -33,13 +35,7 @@ class Teacher:
     def update(self, student: nn.Module, step: int) -> None:
         """Call after optimiser step ``step`` (1-based count of steps done)."""
         if self.mode == "ema":
-            s_params = dict(student.named_parameters())
-            for name, p in self.model.named_parameters():
-                p.lerp_(s_params[name].detach(), 1.0 - self.ema_decay)
-            s_buffers = dict(student.named_buffers())
-            for name, b in self.model.named_buffers():
-                if name in s_buffers:
-                    b.copy_(s_buffers[name])
+            ema_update(self.model, student, self.ema_decay)
         elif self.mode == "copy" and self.copy_every > 0 and step % self.copy_every == 0:
             self.model.load_state_dict(student.state_dict())
 

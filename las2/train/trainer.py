@@ -45,6 +45,7 @@ from las2.train import distributed as dist_util
 from las2.train.batches import BatchStream, KeyedDataset
 from las2.train.build import build_model, set_frozen
 from las2.train.config import TrainConfig, dump_config
+from las2.train.ema import ModelEma
 from las2.train.interface import ModelOutput, run_model
 from las2.train.losses import disparity_loss, endpoint_error, feature_alignment_loss, supervision_mask
 from las2.train.monitor import Monitor
@@ -148,6 +149,7 @@ class Trainer:
 
                 path = expand_path(cfg.teacher.weights)
                 load_state_strict(self.teacher.model, ckpt_io.read_model_state(path), path)
+        self.ema = ModelEma(model, cfg.ema.decay) if cfg.ema.decay > 0 else None
         o = cfg.optim
         self.schedule = OneCycleSchedule(o.lr, cfg.steps, o.pct_start, o.div_factor, o.final_div_factor, o.anneal)
         self.optimizer = torch.optim.AdamW(
@@ -198,6 +200,12 @@ class Trainer:
             if ckpt.get("teacher") is None:
                 raise CheckpointError(f"{path} has no stage-2 teacher state")
             self.teacher.load_state_dict(ckpt["teacher"])
+        if self.ema is not None:
+            if ckpt.get("ema") is not None:
+                self.ema.load_state_dict(ckpt["ema"])
+            else:
+                self.ema = ModelEma(self.model, self.cfg.ema.decay)
+                self._note(f"{path} holds no weight average; it starts from the restored weights")
         sched = ckpt.get("scheduler") or {}
         if sched and sched != self.schedule.state_dict():
             self._note(f"keeping the checkpoint's learning-rate schedule {sched} (the config differs)")
@@ -230,6 +238,7 @@ class Trainer:
                 "scheduler": self.schedule.state_dict(),
                 "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else None,
                 "teacher": self.teacher.state_dict() if self.teacher is not None else None,
+                "ema": self.ema.state_dict() if self.ema is not None else None,
                 "data": {**self.stream.state(), "world_size": self.info.world_size},
                 "rng": rngs,
                 "loss_mode": self.loss_mode,
@@ -242,6 +251,9 @@ class Trainer:
                 ckpt_io.prune_periodic(self.out_dir, self.cfg.checkpoint.keep)
             meta = {"format": "las2-weights", "model": self.cfg.model.factory or self.cfg.model.name, "step": str(step)}
             ckpt_io.save_weights_atomic(self.model.state_dict(), self.out_dir / ckpt_io.LAST_WEIGHTS, meta)
+            if self.ema is not None:
+                meta_ema = {**meta, "ema_decay": str(self.ema.decay)}
+                ckpt_io.save_weights_atomic(self.ema.state_dict(), self.out_dir / ckpt_io.EMA_WEIGHTS, meta_ema)
         dist_util.barrier()
         return path
 
@@ -383,6 +395,8 @@ class Trainer:
             skipped = True
         if self.teacher is not None:
             self.teacher.update(self.model, step + 1)
+        if self.ema is not None and not skipped:
+            self.ema.update(self.model)
         stats = torch.stack([total, epe, *sums.values()]).reshape(-1)
         stats = dist_util.all_reduce_sum(stats) / world
         keys = ["loss", "epe", *sums.keys()]

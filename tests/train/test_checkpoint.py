@@ -124,3 +124,34 @@ def test_release_casts_to_fp16_and_loads(tmp_path):
     assert release_main([str(src), str(tmp_path / "c.safetensors"), "--model", "las2-s", "--meta", "a=b"]) == 0
     with pytest.raises(SystemExit):
         release_main([str(src), str(tmp_path / "d.safetensors"), "--model", "las2-s", "--meta", "novalue"])
+
+
+def test_release_averages_checkpoints(tmp_path):
+    import las2
+    from las2.train.checkpoint import save_weights_atomic
+    from las2.train.release import average_states
+    from las2.train.release import main as release_main
+
+    torch.manual_seed(0)
+    states = [las2.create_model("las2-s").state_dict() for _ in range(3)]
+    paths = []
+    for i, state in enumerate(states):
+        paths.append(tmp_path / f"w{i}.safetensors")
+        save_weights_atomic(state, paths[-1], {})
+    out = tmp_path / "mean.safetensors"
+    argv = [str(paths[0]), str(out), "--model", "las2-s", "--dtype", "fp32"]
+    assert release_main([*argv, "--average", str(paths[1]), "--average", str(paths[2])]) == 0
+    released = las2.create_model("las2-s", weights=out).state_dict()
+    key = "fnet.backbone.patch_embed.proj.weight"
+    assert key in released and not torch.equal(states[0][key], states[1][key])
+    torch.testing.assert_close(released[key], (states[0][key] + states[1][key] + states[2][key]) / 3)
+    ints = [k for k, v in states[0].items() if not v.is_floating_point()]
+    assert ints and all(torch.equal(released[k], states[0][k]) for k in ints)
+    from safetensors import safe_open
+
+    with safe_open(str(out), "pt") as f:
+        assert f.metadata()["averaged_checkpoints"] == "3"
+    bad = dict(states[1])
+    bad.pop(key)
+    with pytest.raises(ValueError, match="different tensors"):
+        average_states([states[0], bad])
