@@ -8,7 +8,9 @@ reproducible whatever the number of loader workers; :class:`las2.train.dataset_s
 Geometry is changed by :func:`random_scale` (both views resized by the same factors, disparity multiplied by
 the horizontal factor), :func:`random_vflip` (both views flipped upside down, which keeps a
 rectified pair rectified) and :func:`random_crop` (the same window of images and every ground-truth map);
-photometric functions change only ``left`` and ``right``.
+:func:`random_scale_crop` is those three in one pass that resizes only the crop window (what the trainer
+uses: the same random draws and output, several times faster on large images); photometric
+functions change only ``left`` and ``right``.
 
 Stage-2 photometric defaults (:class:`PhotometricConfig`): colour jitter with brightness and contrast factors in
 [0.4, 1.6], saturation in [0, 1.6] and hue shifts of ±0.25 of a turn (applied in random order), gamma in
@@ -25,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PhotometricConfig", "random_crop", "random_scale", "random_vflip", "photometric"]
+__all__ = ["PhotometricConfig", "random_crop", "random_scale", "random_scale_crop", "random_vflip", "photometric"]
 
 _GT_KEYS = ("disparity", "valid", "nonocc", "disparity_right")
 
@@ -71,23 +73,52 @@ def random_crop(sample: dict[str, Any], size: tuple[int, int], rng: np.random.Ge
     return out
 
 
-def _resize_image(img: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Bilinear resize of an H×W×C (or H×W) uint8 or float image."""
+def _resize_image(
+    img: np.ndarray, height: int, width: int, box: tuple[float, float, float, float] | None = None
+) -> np.ndarray:
+    """Bilinear resize of an H×W×C (or H×W) uint8 or float image to ``height``×``width``.
+
+    ``box = (left, top, right, bottom)``: resize only that region of the source (pixel-edge coordinates); with
+    ``box = (x0·W/W', y0·H/H', (x0 + width)·W/W', (y0 + height)·H/H')`` the result is the window
+    ``[y0 : y0 + height, x0 : x0 + width]`` of the whole image resized to H'×W' (PIL's filter reads the source
+    pixels around the box, not only those inside).
+    """
     from PIL import Image
 
     if img.dtype == np.uint8:
         if img.ndim == 3 and img.shape[2] not in (3, 4):
-            return np.stack([_resize_image(img[..., c], height, width) for c in range(img.shape[2])], axis=-1)
-        return np.asarray(Image.fromarray(img).resize((width, height), Image.BILINEAR))
+            return np.stack([_resize_image(img[..., c], height, width, box) for c in range(img.shape[2])], axis=-1)
+        return np.asarray(Image.fromarray(img).resize((width, height), Image.BILINEAR, box=box))
     img = np.asarray(img, dtype=np.float32)
     if img.ndim == 3:
-        return np.stack([_resize_image(img[..., c], height, width) for c in range(img.shape[2])], axis=-1)
-    return np.asarray(Image.fromarray(img, mode="F").resize((width, height), Image.BILINEAR))
+        return np.stack([_resize_image(img[..., c], height, width, box) for c in range(img.shape[2])], axis=-1)
+    return np.asarray(Image.fromarray(img, mode="F").resize((width, height), Image.BILINEAR, box=box))
 
 
 def _nearest_indices(src: int, dst: int) -> np.ndarray:
     """Source index of each of ``dst`` output pixels (pixel centres aligned, nearest neighbour)."""
     return np.clip(np.floor((np.arange(dst) + 0.5) * src / dst).astype(np.int64), 0, src - 1)
+
+
+def _draw_scaled_size(
+    h: int,
+    w: int,
+    rng: np.random.Generator,
+    scale_range: tuple[float, float],
+    stretch: float,
+    min_size: tuple[int, int] | None,
+) -> tuple[int, int]:
+    """The size :func:`random_scale` resizes an h×w sample to (draws one or two numbers from ``rng``)."""
+    lo, hi = float(scale_range[0]), float(scale_range[1])
+    if not 0 < lo <= hi:
+        raise ValueError(f"scale_range must be 0 < min <= max, got {scale_range}")
+    s = 2.0 ** rng.uniform(np.log2(lo), np.log2(hi))
+    sx = s * 2.0 ** rng.uniform(-stretch, stretch) if stretch > 0 else s
+    sy = s
+    if min_size is not None:
+        sy = max(sy, min_size[0] / h)
+        sx = max(sx, min_size[1] / w)
+    return max(1, int(round(h * sy))), max(1, int(round(w * sx)))
 
 
 def random_scale(
@@ -106,17 +137,8 @@ def random_scale(
     needed so that the result is at least that large (a later crop then needs no padding). The factors are
     recorded in ``meta["scale"] = (sy, sx)``.
     """
-    lo, hi = float(scale_range[0]), float(scale_range[1])
-    if not 0 < lo <= hi:
-        raise ValueError(f"scale_range must be 0 < min <= max, got {scale_range}")
     h, w = sample["left"].shape[:2]
-    s = 2.0 ** rng.uniform(np.log2(lo), np.log2(hi))
-    sx = s * 2.0 ** rng.uniform(-stretch, stretch) if stretch > 0 else s
-    sy = s
-    if min_size is not None:
-        sy = max(sy, min_size[0] / h)
-        sx = max(sx, min_size[1] / w)
-    new_h, new_w = max(1, int(round(h * sy))), max(1, int(round(w * sx)))
+    new_h, new_w = _draw_scaled_size(h, w, rng, scale_range, stretch, min_size)
     out = dict(sample)
     out["meta"] = dict(sample.get("meta") or {})
     if (new_h, new_w) == (h, w):
@@ -151,6 +173,67 @@ def random_vflip(sample: dict[str, Any], rng: np.random.Generator, probability: 
     for key in ("left", "right", *_GT_KEYS):
         if out.get(key) is not None:
             out[key] = np.ascontiguousarray(out[key][::-1])
+    return out
+
+
+def random_scale_crop(
+    sample: dict[str, Any],
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    scale_range: tuple[float, float] = (0.75, 1.5),
+    stretch: float = 0.0,
+    vflip: float = 0.0,
+) -> dict[str, Any]:
+    """``random_crop(random_vflip(random_scale(sample, …, min_size=size), vflip), size)`` in one pass.
+
+    It draws the same random numbers in the same order and returns the same sample (the same ground truth and
+    ``meta``; images within one grey level, from PIL's fixed-point rounding of the resampling weights), but
+    resizes only the ``size = (height, width)`` window that the crop keeps
+    instead of both whole views and every ground-truth map, and flips only that window. ``vflip`` is the flip
+    probability (0: no flip drawn, as without :func:`random_vflip`).
+    """
+    ch, cw = int(size[0]), int(size[1])
+    h, w = sample["left"].shape[:2]
+    new_h, new_w = _draw_scaled_size(h, w, rng, scale_range, stretch, (ch, cw))
+    flip = bool(rng.random() < vflip) if vflip > 0 else None
+    if (new_h, new_w) == (h, w):  # random_scale leaves the sample as it is: so does this
+        out = dict(sample)
+        out["meta"] = dict(sample.get("meta") or {})
+        out["meta"]["scale"] = (1.0, 1.0)
+        if flip is not None:
+            out["meta"]["vflip"] = flip
+            if flip:
+                for key in ("left", "right", *_GT_KEYS):
+                    if out.get(key) is not None:
+                        out[key] = np.ascontiguousarray(out[key][::-1])
+        return random_crop(out, (ch, cw), rng)
+    y0 = int(rng.integers(0, new_h - ch + 1))  # new_h ≥ ch and new_w ≥ cw: min_size rules out padding
+    x0 = int(rng.integers(0, new_w - cw + 1))
+    top = new_h - y0 - ch if flip else y0  # the window's first row in the unflipped resized image
+    box = (x0 * w / new_w, top * h / new_h, (x0 + cw) * w / new_w, (top + ch) * h / new_h)
+    out = dict(sample)
+    out["meta"] = dict(sample.get("meta") or {})
+    order = slice(None, None, -1) if flip else slice(None)
+    for key in ("left", "right"):
+        out[key] = np.ascontiguousarray(_resize_image(sample[key], ch, cw, box)[order])
+    if sample.get("disparity") is not None and sample.get("valid") is None:
+        out["valid"] = np.isfinite(sample["disparity"])
+    rows = _nearest_indices(h, new_h)[top : top + ch][order]
+    cols = _nearest_indices(w, new_w)[x0 : x0 + cw]
+    factor_x = new_w / w
+    for key in _GT_KEYS:
+        arr = out.get(key)
+        if arr is None:
+            continue
+        arr = np.ascontiguousarray(arr[rows][:, cols])
+        if key.startswith("disparity"):
+            arr = (arr * np.float32(factor_x)).astype(np.float32)
+        out[key] = arr
+    out["meta"]["scale"] = (new_h / h, factor_x)
+    if flip is not None:
+        out["meta"]["vflip"] = flip
+    out["meta"]["crop"] = (y0, x0, ch, cw)
+    out["meta"]["pad"] = (0, 0)
     return out
 
 

@@ -203,13 +203,14 @@ class StageTransform:
         self.perturb = _photometric_config(perturb) if cfg.stage == 2 and enabled else None
 
     def __call__(self, sample: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-        from las2.data.augmentation import photometric, random_crop, random_scale, random_vflip
+        from las2.data.augmentation import photometric, random_crop, random_scale_crop, random_vflip
 
-        if self.scale is not None:
-            sample = random_scale(sample, rng, self.scale, self.stretch, min_size=self.crop)
-        if self.vflip > 0:
-            sample = random_vflip(sample, rng, self.vflip)
-        sample = random_crop(sample, self.crop, rng)
+        if self.scale is not None:  # rescale, flip and crop in one pass over the crop window only
+            sample = random_scale_crop(sample, rng, self.crop, self.scale, self.stretch, self.vflip)
+        else:
+            if self.vflip > 0:
+                sample = random_vflip(sample, rng, self.vflip)
+            sample = random_crop(sample, self.crop, rng)
         if self.augment is not None:
             sample = photometric(sample, rng, self.augment)
         if self.perturb is not None:

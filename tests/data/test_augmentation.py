@@ -10,6 +10,7 @@ from las2.data.augmentation import (
     photometric,
     random_crop,
     random_scale,
+    random_scale_crop,
     random_vflip,
 )
 
@@ -201,3 +202,55 @@ def test_vflip_flips_everything_together():
         for key in ("left", "right", "disparity", "valid", "nonocc"):
             np.testing.assert_array_equal(f[key], ref[key], err_msg=key)
         np.testing.assert_array_equal(f["disparity"] % 1000, f["left"][..., 0])
+
+
+def _textured_sample(h: int, w: int, seed: int, gray: bool = False, dense: bool = True) -> dict:
+    """Noise images (every resize coefficient shows) with position-coded ground truth, optional maps absent."""
+    rng = np.random.default_rng(seed)
+    shape = (h, w) if gray else (h, w, 3)
+    yy, xx = np.mgrid[0:h, 0:w]
+    disparity = (yy * 1000 + xx).astype(np.float32)
+    if not dense:
+        disparity[::3] = np.nan
+    return {
+        "left": rng.integers(0, 256, shape, dtype=np.uint8),
+        "right": rng.integers(0, 256, shape, dtype=np.uint8),
+        "disparity": disparity,
+        "valid": None if not dense else (xx + yy) % 3 != 0,
+        "nonocc": xx % 2 == 0,
+        "disparity_right": disparity + 0.5,
+        "meta": {"name": "noise"},
+    }
+
+
+@pytest.mark.parametrize("gray", [False, True])
+def test_fused_scale_crop_equals_the_three_steps(gray):
+    """random_scale_crop = random_crop ∘ random_vflip ∘ random_scale (min_size = crop): the same draws, the same
+    ground truth and meta, images within one grey level."""
+    crop = (48, 96)
+    cases = [((0.7, 1.4), 0.1, 0.5), ((0.5, 2.0), 0.0, 0.0), ((1.0, 1.0), 0.0, 1.0), ((0.2, 0.3), 0.2, 0.3)]
+    checked_flips, differing = set(), []
+    for k, (scale, stretch, vflip) in enumerate(cases):
+        for seed in range(6):
+            s = _textured_sample(70 + 7 * k, 150 + 11 * seed, seed, gray=gray, dense=seed % 2 == 0)
+            rng = np.random.default_rng(seed)
+            ref_rng = np.random.default_rng(seed)
+            ref = random_scale(s, ref_rng, scale, stretch, min_size=crop)
+            if vflip > 0:
+                ref = random_vflip(ref, ref_rng, vflip)
+            ref = random_crop(ref, crop, ref_rng)
+            got = random_scale_crop(s, rng, crop, scale, stretch, vflip)
+            assert got["meta"] == ref["meta"], (k, seed)
+            checked_flips.add(ref["meta"].get("vflip"))
+            for key in ("left", "right", "disparity", "valid", "nonocc", "disparity_right"):
+                assert got[key].shape == ref[key].shape and got[key].dtype == ref[key].dtype, key
+                if key in ("left", "right"):  # PIL's fixed-point rounding may differ by one grey level
+                    diff = np.abs(got[key].astype(int) - ref[key].astype(int))
+                    assert diff.max() <= 1 and (diff > 0).mean() < 0.05, (key, k, seed, (diff > 0).mean())
+                    differing.append((diff > 0).mean())
+                else:
+                    np.testing.assert_array_equal(got[key], ref[key], err_msg=f"{key} case {k} seed {seed}")
+            assert rng.random() == ref_rng.random()  # the same numbers were drawn
+    assert checked_flips >= {True, False, None}
+    assert np.mean(differing) < 0.01  # about 0.3 % of the pixels of noise images are one grey level apart
+    assert s["left"].shape[:2] == (70 + 21, 150 + 55)  # the input is untouched
