@@ -231,8 +231,9 @@ def _sample_bilinear(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarra
     fv = (v - v0).astype(np.float32)[:, None]
     flat = tex.reshape(-1, 3)
     i = v0 * wt + u0
-    top = flat[i] * (1 - fu) + flat[i + 1] * fu
-    bot = flat[i + wt] * (1 - fu) + flat[i + wt + 1] * fu
+    take = np.take  # a row gather several times faster than flat[i], same values
+    top = take(flat, i, axis=0) * (1 - fu) + take(flat, i + 1, axis=0) * fu
+    bot = take(flat, i + wt, axis=0) * (1 - fu) + take(flat, i + wt + 1, axis=0) * fu
     return top * (1 - fv) + bot * fv
 
 
@@ -444,7 +445,7 @@ def _shade_view(
             continue
         sel = order[start : start + n]
         start += n
-        out[sel] = _colour(surfaces[k], pool, xf[sel], yf[sel], right_view)
+        out[sel] = _colour(surfaces[k], pool, np.take(xf, sel), np.take(yf, sel), right_view)
     return out.reshape(h, w, 3)
 
 
