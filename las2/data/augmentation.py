@@ -146,10 +146,17 @@ def random_scale(
         return out
     out["left"] = _resize_image(sample["left"], new_h, new_w)
     out["right"] = _resize_image(sample["right"], new_h, new_w)
-    rows, cols = _nearest_indices(h, new_h), _nearest_indices(w, new_w)
-    factor_x = new_w / w
-    if sample.get("disparity") is not None and sample.get("valid") is None:
-        out["valid"] = np.isfinite(sample["disparity"])
+    factor_x = _resample_ground_truth(out, _nearest_indices(h, new_h), _nearest_indices(w, new_w), new_w / w)
+    out["meta"]["scale"] = (new_h / h, factor_x)
+    return out
+
+
+def _resample_ground_truth(out: dict[str, Any], rows: np.ndarray, cols: np.ndarray, factor_x: float) -> float:
+    """Replace every ground-truth map of ``out`` by ``map[rows][:, cols]`` (nearest-neighbour resampling),
+    disparities multiplied by ``factor_x``; a missing ``valid`` is made from the finite disparities first.
+    Returns ``factor_x``."""
+    if out.get("disparity") is not None and out.get("valid") is None:
+        out["valid"] = np.isfinite(out["disparity"])
     for key in _GT_KEYS:
         arr = out.get(key)
         if arr is None:
@@ -158,8 +165,7 @@ def random_scale(
         if key.startswith("disparity"):
             arr = (arr * np.float32(factor_x)).astype(np.float32)
         out[key] = arr
-    out["meta"]["scale"] = (new_h / h, factor_x)
-    return out
+    return factor_x
 
 
 def random_vflip(sample: dict[str, Any], rng: np.random.Generator, probability: float = 0.5) -> dict[str, Any]:
@@ -216,19 +222,9 @@ def random_scale_crop(
     order = slice(None, None, -1) if flip else slice(None)
     for key in ("left", "right"):
         out[key] = np.ascontiguousarray(_resize_image(sample[key], ch, cw, box)[order])
-    if sample.get("disparity") is not None and sample.get("valid") is None:
-        out["valid"] = np.isfinite(sample["disparity"])
     rows = _nearest_indices(h, new_h)[top : top + ch][order]
     cols = _nearest_indices(w, new_w)[x0 : x0 + cw]
-    factor_x = new_w / w
-    for key in _GT_KEYS:
-        arr = out.get(key)
-        if arr is None:
-            continue
-        arr = np.ascontiguousarray(arr[rows][:, cols])
-        if key.startswith("disparity"):
-            arr = (arr * np.float32(factor_x)).astype(np.float32)
-        out[key] = arr
+    factor_x = _resample_ground_truth(out, rows, cols, new_w / w)
     out["meta"]["scale"] = (new_h / h, factor_x)
     if flip is not None:
         out["meta"]["vflip"] = flip
