@@ -10,6 +10,7 @@ Usage::
     python benchmarks/train_step.py --variants bf16 bf16_cl --crop 256 512
     python benchmarks/train_step.py --profile bf16 --rows 25        # torch.profiler table by module/op
     LAS2_DATA=../shared/data python benchmarks/train_step.py --data las2:default-s-continue  # data time
+    LAS2_DATA=../shared/data python benchmarks/train_step.py --end-to-end las2:default-s-continue --workers 0 1
 
 Variants: ``fp32``; ``bf16`` (CPU autocast); ``bf16_cl`` (bf16 + channels-last inputs and weights, what
 ``model.channels_last: true`` trains with); ``bf16_cl_compile`` (also ``torch.compile`` of the model); a ``before_``
@@ -18,6 +19,9 @@ training did before :class:`las2.models.cost_volume._CorrelationFunction`; a ``d
 (``bf16_cl_direct``) runs the aggregation's 1×k strip convolutions as they are instead of transposed
 (``use_training_components``).
 Prints one JSON object: per variant the median seconds of data-free step parts and samples per hour.
+``--end-to-end PRESET`` instead runs ``las2 train PRESET`` itself (the real trainer with its data loader, in a
+temporary folder, no checkpoints or images) for ``--train-steps`` steps per ``--workers`` setting and reports
+the wall-clock steps per second after ``--skip`` steps: what a training run actually gets, data included.
 """
 
 from __future__ import annotations
@@ -92,6 +96,35 @@ def _data_seconds(preset: str, batches: int) -> dict[str, object]:
     return {"preset": preset, "batch": cfg.batch.per_device, "seconds_per_batch": round(statistics.median(times), 4)}
 
 
+def _end_to_end(preset: str, steps: int, skip: int, workers: int, overrides: list[str]) -> dict[str, object]:
+    """Steps per second of the real trainer on ``preset`` with ``workers`` loader processes (after ``skip``)."""
+    import tempfile
+    from pathlib import Path
+
+    from las2.train.config import load_config
+    from las2.train.trainer import Trainer
+
+    every = 10
+    quiet = [f"log.every={every}", "log.progress=false", "log.tensorboard=false", "log.image_every=0"]
+    cfg = load_config(preset, [*quiet, "checkpoint.every=0", "val.every=0", f"data.num_workers={workers}", *overrides])
+    with tempfile.TemporaryDirectory() as out:
+        Trainer(cfg, out, max_steps=steps, log=lambda _: None).run()
+        lines = (Path(out) / "metrics.jsonl").read_text(encoding="utf-8").splitlines()
+    windows = [json.loads(line) for line in lines if "steps_per_s" in line]
+    timed = [r for r in windows if r["step"] > skip]
+    if not timed:
+        raise SystemExit(f"--train-steps {steps} leaves no window after --skip {skip}")
+    seconds = sum(every / r["steps_per_s"] for r in timed)
+    rate = every * len(timed) / seconds
+    return {
+        "workers": workers,
+        "steps_timed": every * len(timed),
+        "steps_per_s": round(rate, 3),
+        "seconds_per_step": round(1.0 / rate, 3),
+        "samples_per_hour": round(rate * cfg.batch.total * 3600.0),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", default="las2-s")
@@ -109,8 +142,23 @@ def main(argv: list[str] | None = None) -> int:
         metavar="PRESET",
         help="instead: seconds to build one batch of this training preset in one process (set LAS2_DATA)",
     )
+    parser.add_argument(
+        "--end-to-end", default=None, metavar="PRESET", help="instead: steps/s of `las2 train PRESET` (set LAS2_DATA)"
+    )
+    parser.add_argument("--workers", type=int, nargs="+", default=[1], help="--end-to-end: loader processes")
+    parser.add_argument("--train-steps", type=int, default=110, help="--end-to-end: steps per run")
+    parser.add_argument("--skip", type=int, default=40, help="--end-to-end: steps not timed (warm-up, caches)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="--end-to-end: overrides")
     parser.add_argument("--rows", type=int, default=25)
     args = parser.parse_args(argv)
+
+    if args.end_to_end:
+        runs = [_end_to_end(args.end_to_end, args.train_steps, args.skip, n, args.set) for n in args.workers]
+        import torch
+
+        cpu = platform.processor() or platform.machine()
+        print(json.dumps({"preset": args.end_to_end, "torch": torch.__version__, "cpu": cpu, "runs": runs}, indent=2))
+        return 0
 
     import torch
 
