@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 NAME = "eval"
-HELP = "evaluate a model (or SGBM) on KITTI, ETH3D, Middlebury or DrivingStereo"
+HELP = "evaluate a model (or SGBM) on KITTI, ETH3D, Middlebury, DrivingStereo or your own pairs"
 DESCRIPTION = """\
 Evaluate a model on a benchmark's training split with ground truth, following the protocol of the
 LAS reference evaluation (max_disp 192 px by default; predictions are not clipped):
@@ -20,6 +20,8 @@ LAS reference evaluation (max_disp 192 px by default; predictions are not clippe
   real-mix                the MiddEval3 Q, ETH3D and KITTI 2015 pairs under ROOT (ROOT/MiddEval3, ROOT/ETH3D,
                           ROOT/KITTI2015) plus scikit-image's Motorcycle, all with Bad 2.0 and EPE (non-occluded
                           pixels where a mask exists, else all with ground truth), mean over images
+  folder                  your own pairs with ground truth, scored like real-mix: ROOT/<pair>/im0.png,
+                          im1.png, disp0GT.pfm [, mask0nocc.png] (or left/, right/, disparity/ folders)
 
 Writes results.json (every metric under both aggregations, counts, per-image rows), results.md (the
 paper's table layout) and per_image.csv into --save-dir; --save-images adds colour-coded disparity and

@@ -15,6 +15,8 @@ The protocols follow the LAS evaluation script, the reference the paper's number
   two-view and KITTI 2015 training pairs found under one root plus scikit-image's Motorcycle, all scored with
   one metric pair: bad 2.0 and EPE on non-occluded pixels where the sample has a non-occlusion mask, else on all
   pixels with ground truth; means of per-image values.
+- ``folder`` (a user's own pairs with ground truth, :class:`las2.data.readers.folder.FolderDataset` layouts):
+  scored like ``real-mix``.
 
 ``max_disp`` is 192 px by default, as in the reference. Predictions are not clipped. Both aggregations
 of every metric are still written to the JSON output, so numbers of other conventions can be read off.
@@ -79,6 +81,13 @@ PROTOCOLS: dict[str, Protocol] = {
     "real-mix": Protocol(
         "real-mix",
         "Real pairs (MiddEval3 Q, ETH3D, KITTI 2015, scikit-image Motorcycle)",
+        ("bad2.0", "epe"),
+        {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
+        use_nonocc=True,
+    ),
+    "folder": Protocol(
+        "folder",
+        "Your own pairs (folder layout)",
         ("bad2.0", "epe"),
         {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
         use_nonocc=True,
