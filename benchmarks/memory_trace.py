@@ -1,0 +1,156 @@
+"""Where the memory of one inference goes: peak RSS, heap, bytes in use, and the large allocations by operator.
+
+Runs a model (optimized copy by default) at 384×1248 in this process and reports, above the process's state
+after ``import torch``:
+
+- ``peak_rss_mb``: the kernel's high-water mark (VmHWM; Linux);
+- ``peak_heap_mb`` / ``peak_in_use_mb``: glibc's heap size (arena + mmapped blocks) and the bytes malloc'd and
+  not yet freed, sampled every 0.5 ms from a second thread (``mallinfo2``; glibc ≥ 2.33);
+- ``in_use_after_mb``: bytes still in use after the forwards (weights, reused workspaces, library caches);
+- ``large_allocations``: with ``--by-op``, one profiled forward's allocations of at least 1 MB, grouped by the
+  innermost operator that made them (``torch.profiler`` memory events).
+
+The difference between the heap and the bytes in use is fragmentation. Allocator settings such as
+``GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576`` or ``MKL_DISABLE_FAST_MM=1`` can be tried from the
+environment::
+
+    python benchmarks/memory_trace.py --model las2-s --precision bf16 --by-op
+    GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576 python benchmarks/memory_trace.py --precision bf16
+
+Prints one JSON object. Linux with glibc only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import collections
+import ctypes
+import json
+import threading
+import time
+
+_FIELDS = ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")
+
+
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in _FIELDS]
+
+
+def _libc():
+    libc = ctypes.CDLL("libc.so.6")
+    libc.mallinfo2.restype = _MallInfo2
+    return libc
+
+
+def _status_mb(key: str) -> float:
+    with open("/proc/self/status", encoding="ascii") as status:
+        for line in status:
+            if line.startswith(key):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f"{key} not in /proc/self/status")
+
+
+def _large_allocations(run, min_bytes: int = 1 << 20) -> dict[str, object]:
+    """Allocations of at least ``min_bytes`` in one call of ``run``, by the innermost operator making them."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
+        run()
+    events = list(prof.profiler.kineto_results.events())
+    ops = sorted((e for e in events if e.name() != "[memory]"), key=lambda e: e.start_ns())
+    starts = [e.start_ns() for e in ops]
+    by_op: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0])
+    total = count = 0
+    for event in events:
+        if event.name() != "[memory]" or event.nbytes() < min_bytes:
+            continue
+        t = event.start_ns()
+        j = bisect.bisect_right(starts, t) - 1
+        while j >= 0 and not ops[j].start_ns() <= t <= ops[j].start_ns() + ops[j].duration_ns():
+            j -= 1
+        name = ops[j].name() if j >= 0 else "?"
+        by_op[name][0] += event.nbytes() / 2**20
+        by_op[name][1] += 1
+        total += event.nbytes()
+        count += 1
+    top = sorted(by_op.items(), key=lambda kv: -kv[1][0])[:15]
+    return {
+        "count": count,
+        "total_mb": round(total / 2**20, 1),
+        "by_op": {name: {"mb": round(mb, 1), "count": n} for name, (mb, n) in top},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", default="las2-s")
+    parser.add_argument("--weights", default=None)
+    parser.add_argument("--precision", default="fp32", choices=("fp32", "bf16"))
+    parser.add_argument("--no-optimize", action="store_true", help="the model as built, not the optimized copy")
+    parser.add_argument("--size", type=int, nargs=2, default=(384, 1248), metavar=("H", "W"))
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--runs", type=int, default=2, help="forwards (the first one included)")
+    parser.add_argument("--by-op", action="store_true", help="also list one forward's allocations ≥ 1 MB by operator")
+    args = parser.parse_args(argv)
+
+    libc = _libc()
+    import torch
+
+    rss_base = _status_mb("VmRSS")
+    info = libc.mallinfo2()
+    in_use_base = (info.uordblks + info.hblkhd) / 2**20
+
+    import las2
+    from las2.deploy.inference import optimize_for_inference
+
+    torch.set_num_threads(args.threads)
+    model = las2.create_model(args.model, weights=args.weights).eval()
+    if not args.no_optimize:
+        model = optimize_for_inference(model, inplace=True, precision=args.precision)
+    h, w = args.size
+    left = torch.rand(1, 3, h, w) * 255
+    right = torch.rand(1, 3, h, w) * 255
+    peak = {"in_use": 0.0, "heap": 0.0}
+    done = threading.Event()
+
+    def poll() -> None:
+        while not done.is_set():
+            m = libc.mallinfo2()
+            peak["in_use"] = max(peak["in_use"], (m.uordblks + m.hblkhd) / 2**20)
+            peak["heap"] = max(peak["heap"], (m.arena + m.hblkhd) / 2**20)
+            time.sleep(0.0005)
+
+    def run() -> None:
+        with torch.inference_mode():
+            if args.no_optimize:
+                model(left, right, test_mode=True)
+            else:
+                model(left, right)
+
+    sampler = threading.Thread(target=poll, daemon=True)
+    sampler.start()
+    for _ in range(args.runs):
+        run()
+    done.set()
+    sampler.join()
+    info = libc.mallinfo2()
+    report = {
+        "model": args.model,
+        "precision": args.precision,
+        "optimized": not args.no_optimize,
+        "size": [h, w],
+        "threads": args.threads,
+        "peak_rss_mb": round(_status_mb("VmHWM") - rss_base, 1),
+        "peak_heap_mb": round(peak["heap"] - in_use_base, 1),
+        "peak_in_use_mb": round(peak["in_use"] - in_use_base, 1),
+        "in_use_after_mb": round((info.uordblks + info.hblkhd) / 2**20 - in_use_base, 1),
+    }
+    if args.by_op:
+        report["large_allocations"] = _large_allocations(run)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
