@@ -10,8 +10,8 @@
 - with the original model (no ``optimize``) it is ``torch.autocast`` to bfloat16 (weights stay float32 and are
   cast per operation; slower than the cast copy on the CPU).
 
-Accuracy (shipped LAS2-S, the four ``real-mix`` pairs, against fp32): EPE 1.1927 against 1.1920 px, bad-2
-8.540 against 8.533 % (``las2 eval --dataset real-mix --root DATA --optimize --precision bf16``); see
+Accuracy (shipped LAS2-S, the four ``real-mix`` pairs, against fp32): EPE 1.1757 against 1.1754 px, bad-2
+8.153 against 8.146 % (``las2 eval --dataset real-mix --root DATA --optimize --precision bf16``); see
 docs/deployment.md.
 
 CPUs without native bf16 instructions (AMX-BF16 or AVX512-BF16; oneDNN would emulate them, slower than

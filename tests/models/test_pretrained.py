@@ -52,15 +52,15 @@ def _skimage_scores() -> tuple[float, float]:
 
 def test_shipped_model_is_accurate_on_the_embedded_pair():
     """scikit-image's Motorcycle (not a training pair). Random weights give EPE > 20 px; the shipped ones must
-    stay within a regression margin of what they measured when they were released (EPE 1.74 px, bad-2 12.6 %,
+    stay within a regression margin of what they measured when they were released (EPE 1.76 px, bad-2 12.5 %,
     model card)."""
     end_point_error, bad2 = _skimage_scores()
-    assert end_point_error < 1.87 and bad2 < 14.0, (end_point_error, bad2)
+    assert end_point_error < 1.87 and bad2 < 13.8, (end_point_error, bad2)
 
 
 def test_shipped_model_on_real_pairs(shared_dir):
     """las2 eval --dataset real-mix with the shipped weights: within a regression margin of the released numbers
-    (mean bad-2 8.53 %, EPE 1.19 px; SGBM given the ground-truth range: 5.10 %, 0.86 px, which the shipped
+    (mean bad-2 8.15 %, EPE 1.18 px; SGBM given the ground-truth range: 5.10 %, 0.86 px, which the shipped
     model does not beat yet, see the model card)."""
     from las2.eval.benchmark_sets import load_benchmark
     from las2.eval.protocol import get_protocol
@@ -71,4 +71,4 @@ def test_shipped_model_on_real_pairs(shared_dir):
         las2.StereoMatcher(default_model(), device="cpu"), dataset, get_protocol("real-mix"), progress=False
     )
     assert ours.counts["evaluated"] == 4
-    assert ours.metrics["bad2.0"] < 9.6 and ours.metrics["epe"] < 1.28, ours.metrics
+    assert ours.metrics["bad2.0"] < 9.2 and ours.metrics["epe"] < 1.26, ours.metrics
