@@ -64,34 +64,18 @@ def _kitti(name: str, title: str) -> Protocol:
     return Protocol(name, title, ("d1", "epe"), {"d1": POOLED, "epe": IMAGE_MEAN})
 
 
+def _bad2(name: str, title: str) -> Protocol:
+    """Bad 2.0 and EPE, means over images, non-occluded pixels where the sample has a mask."""
+    return Protocol(name, title, ("bad2.0", "epe"), {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN}, use_nonocc=True)
+
+
 PROTOCOLS: dict[str, Protocol] = {
     "kitti2012": _kitti("kitti2012", "KITTI 2012"),
     "kitti2015": _kitti("kitti2015", "KITTI 2015"),
     "eth3d": Protocol("eth3d", "ETH3D", ("bad1.0", "epe"), {"bad1.0": IMAGE_MEAN, "epe": IMAGE_MEAN}, use_nonocc=True),
-    **{
-        f"middlebury-{r}": Protocol(
-            f"middlebury-{r}",
-            f"Middlebury ({r.upper()})",
-            ("bad2.0", "epe"),
-            {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
-            use_nonocc=True,
-        )
-        for r in ("f", "h", "q")
-    },
-    "real-mix": Protocol(
-        "real-mix",
-        "Real pairs (MiddEval3 Q, ETH3D, KITTI 2015, scikit-image Motorcycle)",
-        ("bad2.0", "epe"),
-        {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
-        use_nonocc=True,
-    ),
-    "folder": Protocol(
-        "folder",
-        "Your own pairs (folder layout)",
-        ("bad2.0", "epe"),
-        {"bad2.0": IMAGE_MEAN, "epe": IMAGE_MEAN},
-        use_nonocc=True,
-    ),
+    **{f"middlebury-{r}": _bad2(f"middlebury-{r}", f"Middlebury ({r.upper()})") for r in ("f", "h", "q")},
+    "real-mix": _bad2("real-mix", "Real pairs (MiddEval3 Q, ETH3D, KITTI 2015, scikit-image Motorcycle)"),
+    "folder": _bad2("folder", "Your own pairs (folder layout)"),
     "drivingstereo-weather": Protocol(
         "drivingstereo-weather",
         "DrivingStereo weather",
