@@ -44,11 +44,12 @@ def _libc():
 
 
 def _status_mb(key: str) -> float:
-    with open("/proc/self/status", encoding="ascii") as status:
-        for line in status:
-            if line.startswith(key):
-                return int(line.split()[1]) / 1024.0
-    raise RuntimeError(f"{key} not in /proc/self/status")
+    from las2.eval.latency import _rss_mb  # VmRSS / VmHWM of this process, MB
+
+    value = _rss_mb(key)
+    if value is None:
+        raise SystemExit(f"{key} is not in /proc/self/status (this benchmark needs Linux)")
+    return value
 
 
 def _large_allocations(run, min_bytes: int = 1 << 20) -> dict[str, object]:

@@ -201,18 +201,13 @@ def random_scale_crop(
     ch, cw = int(size[0]), int(size[1])
     h, w = sample["left"].shape[:2]
     new_h, new_w = _draw_scaled_size(h, w, rng, scale_range, stretch, (ch, cw))
-    flip = bool(rng.random() < vflip) if vflip > 0 else None
-    if (new_h, new_w) == (h, w):  # random_scale leaves the sample as it is: so does this
+    if (new_h, new_w) == (h, w):  # nothing to resize (and maybe padding to do): the three steps as they are
         out = dict(sample)
-        out["meta"] = dict(sample.get("meta") or {})
-        out["meta"]["scale"] = (1.0, 1.0)
-        if flip is not None:
-            out["meta"]["vflip"] = flip
-            if flip:
-                for key in ("left", "right", *_GT_KEYS):
-                    if out.get(key) is not None:
-                        out[key] = np.ascontiguousarray(out[key][::-1])
+        out["meta"] = {**(sample.get("meta") or {}), "scale": (1.0, 1.0)}
+        if vflip > 0:
+            out = random_vflip(out, rng, vflip)
         return random_crop(out, (ch, cw), rng)
+    flip = bool(rng.random() < vflip) if vflip > 0 else None
     y0 = int(rng.integers(0, new_h - ch + 1))  # new_h ≥ ch and new_w ≥ cw: min_size rules out padding
     x0 = int(rng.integers(0, new_w - cw + 1))
     top = new_h - y0 - ch if flip else y0  # the window's first row in the unflipped resized image

@@ -13,6 +13,14 @@ import torch
 from torch import nn
 
 
+def frozen_copy(model: nn.Module) -> nn.Module:
+    """A deep copy of ``model`` in eval mode whose parameters need no gradient (a teacher, a weight average)."""
+    copied = copy.deepcopy(model).eval()
+    for param in copied.parameters():
+        param.requires_grad_(False)
+    return copied
+
+
 @torch.no_grad()
 def ema_update(average: nn.Module, source: nn.Module, decay: float) -> None:
     """``θ_avg ← decay·θ_avg + (1 − decay)·θ_src`` for every parameter; buffers (BatchNorm statistics) are copied
@@ -38,9 +46,7 @@ class ModelEma:
         if not 0.0 < decay < 1.0:
             raise ValueError(f"EMA decay must be in (0, 1), got {decay}")
         self.decay = float(decay)
-        self.model = copy.deepcopy(model).eval()
-        for param in self.model.parameters():
-            param.requires_grad_(False)
+        self.model = frozen_copy(model)
 
     def update(self, model: nn.Module) -> None:
         ema_update(self.model, model, self.decay)

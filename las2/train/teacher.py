@@ -12,12 +12,10 @@ The teacher is always in eval mode (BatchNorm running statistics) and has no gra
 
 from __future__ import annotations
 
-import copy
-
 import torch
 from torch import nn
 
-from las2.train.ema import ema_update
+from las2.train.ema import ema_update, frozen_copy
 
 
 class Teacher:
@@ -27,9 +25,7 @@ class Teacher:
         if mode not in ("fixed", "ema", "copy"):
             raise ValueError(f"unknown teacher mode {mode!r}")
         self.mode, self.ema_decay, self.copy_every = mode, float(ema_decay), int(copy_every)
-        self.model = copy.deepcopy(student).eval()
-        for p in self.model.parameters():
-            p.requires_grad_(False)
+        self.model = frozen_copy(student)
 
     @torch.no_grad()
     def update(self, student: nn.Module, step: int) -> None:
