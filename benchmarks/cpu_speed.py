@@ -87,6 +87,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
     "eager_bf16": ("original model, bf16 autocast (precision='bf16' without optimize)", None),
     "optimized_bf16": ("all optimisations, bf16 weights (precision='bf16')", {**_ALL, "precision": "bf16"}),
+    "compiled_bf16": (
+        "torch.compile of the bf16 fast path without GEMM blocks (inductor fuses the elementwise work)",
+        {**_ALL, "precision": "bf16", "gemm_blocks": False, "reuse_buffers": False},  # = COMPILE_OPTIONS
+    ),
     "conv_floor": ("pure 3x3 convolutions with the model's conv/GEMM MACs, fp32", None),
     "conv_floor_bf16": ("pure 3x3 convolutions with the model's conv/GEMM MACs, bf16", None),
     "onnxruntime": ("onnxruntime 2 threads, fp32 graph of las2 export", None),
@@ -154,6 +158,8 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
     from las2.deploy.inference import optimize_for_inference
 
     fast = optimize_for_inference(model, **(VARIANTS[variant][1] or {}))
+    if variant.startswith("compiled"):
+        fast = torch.compile(fast)  # compiled on the first (warm-up) call
 
     def run_fast() -> Any:
         with torch.inference_mode():

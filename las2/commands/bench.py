@@ -12,9 +12,10 @@ DESCRIPTION = """\
 Latency protocol: batch 1 at 384x1248 (default; --size 480x640 for the other setting) on random inputs,
 inference mode, warm-up runs then timed runs (default 50/100 on CUDA, 3/10 on the CPU). CUDA runs are
 synchronised and timed with CUDA events; CPU runs with a wall clock. fp32 eager by default; --amp fp16
-(or --fp16) autocasts, --compile uses torch.compile. Reports median / mean / p90 / min latency, fps and
-peak memory (CUDA: max allocated; CPU: peak resident set size during the runs), with the device name
-and thread count. --model sgbm times the OpenCV baseline (with its left-right check) on the CPU.
+(or --fp16) autocasts, --compile uses torch.compile (with --optimize: the fast path without its GEMM
+blocks, which the compiler fuses better; the fastest CPU path with --precision bf16). Reports median / mean /
+p90 / min latency, fps and peak memory (CUDA: max allocated; CPU: peak resident set size during the runs),
+with the device name and thread count. --model sgbm times the OpenCV baseline (with its left-right check) on the CPU.
 Each model runs in a fresh Python process (--no-isolate: all in this one), so that memory, allocator
 and thread-pool state of one model do not leak into the next one's numbers.
 """
@@ -34,7 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=None, help="timed runs (default 100 CUDA / 10 CPU)")
     parser.add_argument("--amp", choices=("none", "fp16", "bf16"), default="none", help="autocast dtype")
     parser.add_argument("--fp16", action="store_true", help="same as --amp fp16")
-    parser.add_argument("--compile", action="store_true", help="torch.compile the model first")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="torch.compile the model first (the first run at a size compiles, which takes minutes on a small CPU)",
+    )
     parser.add_argument(
         "--optimize", action="store_true", help="time the inference-only fast path (las2.deploy; same outputs)"
     )

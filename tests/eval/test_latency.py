@@ -126,3 +126,23 @@ def test_optimized_fast_path_is_timed() -> None:
 
     result = measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True)
     assert result["optimize"] is True and result["latency_ms"]["median"] > 0
+
+
+def test_compiled_fast_path_drops_the_gemm_blocks(monkeypatch) -> None:
+    """--optimize --compile compiles the fast path without GEMM blocks (the compiler fuses plain blocks better)."""
+    from las2.deploy.blocks import GemmFasterNetBlock
+    from las2.eval.latency import measure_latency
+    from las2.models.layers import FasterNetBlock
+
+    compiled = []
+
+    def fake_compile(net, *args, **kwargs):  # record what would be compiled, run it eagerly
+        compiled.append(net)
+        return net
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    for compile_it in (False, True):
+        measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True, compile=compile_it)
+    assert len(compiled) == 1
+    assert not any(isinstance(m, GemmFasterNetBlock) for m in compiled[0].modules())
+    assert any(isinstance(m, FasterNetBlock) for m in compiled[0].modules())
