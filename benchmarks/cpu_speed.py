@@ -53,6 +53,16 @@ def _defaults() -> dict[str, Any]:
 _ALL: dict[str, Any] = _defaults()
 
 
+def _compile_options() -> dict[str, Any]:
+    """The fields of ``las2.deploy.inference.COMPILE_OPTIONS`` that differ from the defaults."""
+    from dataclasses import asdict
+
+    from las2.deploy.inference import COMPILE_OPTIONS, InferenceOptions
+
+    defaults = asdict(InferenceOptions())
+    return {k: v for k, v in asdict(COMPILE_OPTIONS).items() if v != defaults[k]}
+
+
 def _cumulative(*names: str) -> dict[str, Any]:
     options = dict(_OFF)
     for n in names:
@@ -89,7 +99,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "optimized_bf16": ("all optimisations, bf16 weights (precision='bf16')", {**_ALL, "precision": "bf16"}),
     "compiled_bf16": (
         "torch.compile of the bf16 fast path without GEMM blocks (inductor fuses the elementwise work)",
-        {**_ALL, "precision": "bf16", "gemm_blocks": False, "reuse_buffers": False},  # = COMPILE_OPTIONS
+        {**_ALL, **_compile_options(), "precision": "bf16"},
     ),
     "conv_floor": ("pure 3x3 convolutions with the model's conv/GEMM MACs, fp32", None),
     "conv_floor_bf16": ("pure 3x3 convolutions with the model's conv/GEMM MACs, bf16", None),
