@@ -15,6 +15,7 @@ value, and the least-squares slope over the calls after warm-up (MB per 1,000 pr
 Usage::
 
     python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16
+    python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16 --compile
     python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize --precision bf16
 """
 
@@ -131,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default="las2-s")
     parser.add_argument("--optimize", action="store_true")
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    parser.add_argument("--compile", action="store_true", help="StereoMatcher(compile=True); compiled at warm-up")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--pairs", type=int, default=100)
     parser.add_argument("--reps", type=int, default=2)
@@ -145,7 +147,12 @@ def main(argv: list[str] | None = None) -> int:
     from las2.image_input import to_rgb
 
     matcher = StereoMatcher(
-        args.model, device="cpu", threads=args.threads, optimize=args.optimize, precision=args.precision
+        args.model,
+        device="cpu",
+        threads=args.threads,
+        optimize=args.optimize,
+        precision=args.precision,
+        compile=args.compile,
     )
     pair = (to_rgb(left), to_rgb(right))
     started = rss_mb()
@@ -155,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         model=args.model,
         optimize=args.optimize,
         precision=args.precision,
+        compile=args.compile,
         threads=args.threads,
         size=list(pair[0].shape[:2]),
         rss_after_model_mb=started,

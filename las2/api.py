@@ -48,6 +48,13 @@ class StereoMatcher:
             and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16 autocast; the
             disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy). Falls back
             to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without native bf16.
+        compile: run the model through ``torch.compile`` (inductor; :func:`las2.deploy.runtime.compile_model`).
+            With ``optimize`` the compiled copy is built with :data:`las2.deploy.inference.COMPILE_OPTIONS` (no
+            GEMM blocks, which the compiler fuses worse). For many pairs of one size: the first call at each
+            padded input size compiles (about 1.5 min for LAS2-S on 2 CPU cores, seconds once inductor's disk
+            cache holds it), and after 8 sizes torch runs new sizes uncompiled. Needs a C++ compiler on the CPU
+            (Triton on CUDA); where compiling fails, the model runs uncompiled after one
+            :class:`las2.deploy.runtime.CompileFallbackWarning`. Not for the classical matcher.
 
     Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
     padding run concurrently, the model calls are serialised by a lock (the fast LAS2-H pass keeps per-pass
@@ -64,6 +71,7 @@ class StereoMatcher:
         threads: int | None = None,
         optimize: bool | None = None,
         precision: str = "fp32",
+        compile: bool = False,
     ) -> None:
         import torch
 
@@ -85,6 +93,7 @@ class StereoMatcher:
         self.amp = amp
         self.backend: Any = None
         self.model: Any = None
+        self._compiled: Any = None  # the compiled runner of self.model (compile=True)
         self._lock = threading.Lock()  # one model call at a time (see the class docstring)
         if isinstance(model, torch.nn.Module):
             self.model_name = type(model).__name__
@@ -108,8 +117,14 @@ class StereoMatcher:
             optimize = self.device == "cpu" if optimize is None else optimize
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
-            self._apply_precision(optimize)
+            self._apply_precision(optimize, compile)
+            if compile:
+                from las2.deploy.runtime import compile_model
+
+                self._compiled = compile_model(self.model, dynamic=False)
         else:
+            if compile:
+                raise InputError(f"compile applies to LAS2 networks, not to the classical matcher {self.model_name!r}")
             self.precision = "fp32"
         self.optimized = bool(optimize) and self.model is not None
         self._model_takes_iters = self.iters is not None and self.model is not None and is_iterative(self.model)
@@ -122,15 +137,17 @@ class StereoMatcher:
         config = getattr(self.model, "config", None)
         return float(getattr(config, "max_disp", 192))
 
-    def _apply_precision(self, optimize: bool | None) -> None:
-        """Optimised copy and/or bf16 (weights cast with ``optimize``, autocast without); see ``precision``."""
+    def _apply_precision(self, optimize: bool | None, compile: bool = False) -> None:
+        """Optimised copy (the compiler's options with ``compile``) and/or bf16 (weights cast with
+        ``optimize``, autocast without); see ``precision``."""
         from las2.deploy.precision import resolve_precision
 
         self.precision = resolve_precision(self.precision, self.device)
         if optimize:
-            from las2.deploy.inference import optimize_for_inference
+            from las2.deploy.inference import COMPILE_OPTIONS, optimize_for_inference
 
-            self.model = optimize_for_inference(self.model, inplace=True, precision=self.precision)
+            options = COMPILE_OPTIONS if compile else None
+            self.model = optimize_for_inference(self.model, options, inplace=True, precision=self.precision)
         elif self.precision == "bf16":
             self.amp = "bf16"
 
@@ -201,11 +218,12 @@ class StereoMatcher:
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
+        runner = self._compiled if self._compiled is not None else self.model
         with self._lock, torch.inference_mode(), _autocast(self.device, self.amp):
             if hasattr(self.model, "infer"):
-                disparity, confidence = self.model.infer(left, right, **kwargs)
+                disparity, confidence = runner.infer(left, right, **kwargs)
             else:
-                disparity, confidence = self.model(left, right, test_mode=True, **kwargs), None
+                disparity, confidence = runner(left, right, test_mode=True, **kwargs), None
         disparity = padder.unpad(disparity.float())[:, 0].cpu().numpy().astype(np.float32)
         if confidence is not None:
             confidence = padder.unpad(confidence.float())[:, 0].cpu().numpy().astype(np.float32)

@@ -30,6 +30,7 @@ def build_matcher(
     iters: int | None = None,
     optimize: bool | None = None,
     precision: str = "fp32",
+    compile: bool = False,
     max_disp: float | None = None,
     sgbm_range: str = "fixed",
     onnx: str | Path | None = None,
@@ -41,8 +42,8 @@ def build_matcher(
             model), ``sgbm``, the path of an ``.onnx`` graph, or a built ``torch.nn.Module``.
         weights: ``"default"``, ``"random"``/``"none"``/None, a checkpoint path or an ``hf:`` spec (see
             :class:`las2.StereoMatcher`); classical matchers and ONNX graphs take none.
-        device, threads, iters, optimize, precision: as for :class:`las2.StereoMatcher` (ONNX graphs take only
-            ``threads``; ``precision`` must stay ``fp32`` for them).
+        device, threads, iters, optimize, precision, compile: as for :class:`las2.StereoMatcher` (ONNX graphs
+            take only ``threads``; ``precision`` must stay ``fp32`` and ``compile`` off for them and for SGBM).
         max_disp: the classical matcher's search range (px); the networks' range is fixed (192 px).
         sgbm_range: ``"fixed"`` (0..max_disp) or ``"gt"`` (each image's ground-truth range: an evaluation
             oracle returned as is, see :func:`build_classical`).
@@ -63,12 +64,16 @@ def build_matcher(
 
         if precision != "fp32":
             raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
+        if compile:
+            raise InputError("--compile applies to PyTorch models; onnxruntime optimises the ONNX graph itself")
         if name is not None or weights not in ("default", None):
             raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
         return OnnxMatcher(onnx, threads=threads)
     from las2.api import StereoMatcher
 
     if is_classical(name):
+        if compile:
+            raise InputError(f"--compile applies to the LAS2 networks, not to {name}")
         check_no_weights(name, weights)
         matcher = build_classical(name, threads=threads, max_disp=max_disp, sgbm_range=sgbm_range)
         return matcher if sgbm_range == "gt" else StereoMatcher(matcher, weights=None, device="cpu")
@@ -81,4 +86,5 @@ def build_matcher(
         threads=threads,
         optimize=optimize,
         precision=precision,
+        compile=compile,
     )

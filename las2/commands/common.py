@@ -107,7 +107,7 @@ def prepare_output_file(path: str | Path, flag: str = "-o") -> Path:
 
 
 def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | None = None) -> None:
-    """--model, --weights, --device, --iters, --threads, --optimize / --no-optimize."""
+    """--model, --weights, --device, --iters, --threads, --optimize / --no-optimize, --precision, --compile."""
     parser.add_argument(
         "--model",
         default=default_model,
@@ -142,6 +142,13 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
         "disparity within 0.01 px EPE of fp32); without it, bf16 autocast. Falls back to fp32 with a warning "
         "where the CPU has no native bf16 (default: fp32)",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="torch.compile the model: faster for many pairs of one size (LAS2-S bf16 on a 2-core CPU ~10%% "
+        "faster than --precision bf16 alone), but the first pair at each size compiles (~1.5 min on 2 cores, "
+        "seconds from the compiler's cache). Needs a C++ compiler; without one it warns and runs uncompiled",
+    )
 
 
 def weights_argument(text: str | None) -> str | None:
@@ -168,6 +175,7 @@ def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
         iters=getattr(args, "iters", None),
         optimize=getattr(args, "optimize", None),
         precision=getattr(args, "precision", "fp32"),
+        compile=getattr(args, "compile", False),
         onnx=getattr(args, "onnx", None) or None,
         **options,
     )

@@ -224,9 +224,10 @@ folded, plain convolutions (runtimes fuse and lay them out themselves) and its e
 Gather cost volume and explicit channel softmaxes instead of a 48-step loop and Softmax on a non-last axis."""
 
 
-COMPILE_OPTIONS = InferenceOptions(gemm_blocks=False, reuse_buffers=False)
+COMPILE_OPTIONS = InferenceOptions(gemm_blocks=False, reuse_buffers=False, fast_h=False)
 """Options of a copy that ``torch.compile`` will compile: the fast path without the GEMM blocks, whose reused
-workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse. Inductor fuses the plain
+workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse, and without LAS2-H's CPU
+components (their fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain
 blocks' elementwise work itself: LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, 134–154 ms compiled
 against 154–195 ms for the eager fast path in the same windows (``benchmarks/cpu_speed.py --variants
 optimized_bf16 compiled_bf16``); compiled with the GEMM blocks it was slower than eager (199 against 166 ms)."""

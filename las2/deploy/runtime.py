@@ -6,7 +6,7 @@
   LAS2's softmaxes and the context upsampling run in float32 under autocast (autocast's own policy plus the
   explicit ``.float()`` before upsampling), so the disparity output is float32.
 - :func:`compile_model`: ``torch.compile`` of ``forward`` and ``infer`` (inductor; needs a C++ compiler on the
-  CPU, Triton on CUDA).
+  CPU, Triton on CUDA; without one it warns once and runs uncompiled).
 - :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
   the CPU on Ampere and newer GPUs.
 """
@@ -65,28 +65,57 @@ def autocast(device: str, amp: str | None) -> contextlib.AbstractContextManager[
     return torch.autocast(device_type=device_type, dtype=amp_dtype(amp))
 
 
+class CompileFallbackWarning(UserWarning):
+    """``torch.compile`` could not compile the model (e.g. no C++ compiler on the CPU): it runs uncompiled."""
+
+
 class CompiledModel:
     """``model`` with ``forward`` and ``infer`` compiled by ``torch.compile`` (compiled lazily on first call).
 
     Calls and ``infer`` have the model's own signature and outputs. Compilation takes tens of seconds to
     minutes and recompiles for every new input size (``dynamic=True`` avoids most of that, at some speed
-    cost).
+    cost). With ``fallback`` (default), a compilation failure (``torch._dynamo.exc.BackendCompilerFailed``:
+    no working C++ compiler on the CPU, no Triton on CUDA, an operation the compiler cannot handle) issues
+    one :class:`CompileFallbackWarning` and the model runs uncompiled from then on; any other error propagates.
     """
 
-    def __init__(self, model: Any, mode: str | None = None, dynamic: bool | None = None) -> None:
+    def __init__(self, model: Any, mode: str | None = None, dynamic: bool | None = None, fallback: bool = True) -> None:
         import torch
 
         self.model = model
+        self.fallback = fallback
+        self.compiled = True  # False once a compilation failed and the model runs uncompiled
         self._forward = torch.compile(model, mode=mode, dynamic=dynamic)
         self._infer = torch.compile(model.infer, mode=mode, dynamic=dynamic) if hasattr(model, "infer") else None
 
+    def _run(self, compiled: Any, eager: Any, args: Any, kwargs: Any) -> Any:
+        if not self.compiled:
+            return eager(*args, **kwargs)
+        from torch._dynamo.exc import BackendCompilerFailed
+
+        try:
+            return compiled(*args, **kwargs)
+        except BackendCompilerFailed as exc:
+            if not self.fallback:
+                raise
+            import warnings
+
+            self.compiled = False
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            warnings.warn(
+                f"torch.compile failed, running {type(self.model).__name__} uncompiled: {reason}",
+                CompileFallbackWarning,
+                stacklevel=3,
+            )
+            return eager(*args, **kwargs)
+
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return self._forward(*args, **kwargs)
+        return self._run(self._forward, self.model, args, kwargs)
 
     def infer(self, *args: Any, **kwargs: Any) -> Any:
         if self._infer is None:
             raise AttributeError(f"{type(self.model).__name__} has no infer method")
-        return self._infer(*args, **kwargs)
+        return self._run(self._infer, self.model.infer, args, kwargs)
 
     def eval(self) -> CompiledModel:
         self.model.eval()
@@ -97,14 +126,18 @@ class CompiledModel:
         return self
 
 
-def compile_model(model: Any, mode: str | None = None, dynamic: bool | None = None) -> CompiledModel:
+def compile_model(
+    model: Any, mode: str | None = None, dynamic: bool | None = None, fallback: bool = True
+) -> CompiledModel:
     """Wrap ``model`` so that its forward pass and ``infer`` run through ``torch.compile``.
 
     Args:
         mode: ``torch.compile`` mode (None, "reduce-overhead", "max-autotune").
         dynamic: passed to ``torch.compile``.
+        fallback: on a compilation failure, warn once (:class:`CompileFallbackWarning`) and run uncompiled
+            instead of raising.
     """
-    return CompiledModel(model, mode=mode, dynamic=dynamic)
+    return CompiledModel(model, mode=mode, dynamic=dynamic, fallback=fallback)
 
 
 def strict_fp32() -> None:
