@@ -6,7 +6,7 @@
   LAS2's softmaxes and the context upsampling run in float32 under autocast (autocast's own policy plus the
   explicit ``.float()`` before upsampling), so the disparity output is float32.
 - :func:`compile_model`: ``torch.compile`` of ``forward`` and ``infer`` (inductor; needs a C++ compiler on the
-  CPU, Triton on CUDA; without one it warns once and runs uncompiled).
+  CPU, Triton on CUDA; where compiling fails it warns once and runs uncompiled).
 - :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
   the CPU on Ampere and newer GPUs.
 """
@@ -74,9 +74,9 @@ class CompiledModel:
 
     Calls and ``infer`` have the model's own signature and outputs. Compilation takes tens of seconds to
     minutes and recompiles for every new input size (``dynamic=True`` avoids most of that, at some speed
-    cost). With ``fallback`` (default), a compilation failure (``torch._dynamo.exc.BackendCompilerFailed``:
-    no working C++ compiler on the CPU, no Triton on CUDA, an operation the compiler cannot handle) issues
-    one :class:`CompileFallbackWarning` and the model runs uncompiled from then on; any other error propagates.
+    cost). With ``fallback`` (default), a compilation failure (``torch._dynamo.exc.BackendCompilerFailed``, e.g.
+    no working C++ compiler on the CPU) issues one :class:`CompileFallbackWarning` and the model runs
+    uncompiled from then on; any other error, including one raised while the compiled code runs, propagates.
     """
 
     def __init__(self, model: Any, mode: str | None = None, dynamic: bool | None = None, fallback: bool = True) -> None:
