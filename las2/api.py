@@ -144,10 +144,9 @@ class StereoMatcher:
 
         self.precision = resolve_precision(self.precision, self.device)
         if optimize:
-            from las2.deploy.inference import COMPILE_OPTIONS, optimize_for_inference
+            from las2.deploy.inference import optimize_for_inference
 
-            options = COMPILE_OPTIONS if compile else None
-            self.model = optimize_for_inference(self.model, options, inplace=True, precision=self.precision)
+            self.model = optimize_for_inference(self.model, inplace=True, for_compile=compile, precision=self.precision)
         elif self.precision == "bf16":
             self.amp = "bf16"
 

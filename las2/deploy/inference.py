@@ -234,7 +234,11 @@ optimized_bf16 compiled_bf16``); compiled with the GEMM blocks it was slower tha
 
 
 def optimize_for_inference(
-    model: nn.Module, options: InferenceOptions | None = None, inplace: bool = False, **overrides: Any
+    model: nn.Module,
+    options: InferenceOptions | None = None,
+    inplace: bool = False,
+    for_compile: bool = False,
+    **overrides: Any,
 ) -> InferenceModel:
     """A faster inference copy of ``model``.
 
@@ -242,14 +246,18 @@ def optimize_for_inference(
         model: a stereo model with trained weights: LAS2-S/M/L/H, or any architecture with the
             ``forward(left, right, test_mode=True)`` contract (it gets the generic transforms, and its
             ``use_inference_components(options)`` if it defines one).
-        options: which transformations to apply (default: all); keyword ``overrides`` replace single fields,
-            e.g. ``optimize_for_inference(m, channels_last=False)``.
+        options: which transformations to apply (default: all, or :data:`COMPILE_OPTIONS` with
+            ``for_compile``); keyword ``overrides`` replace single fields, e.g.
+            ``optimize_for_inference(m, channels_last=False)``.
         inplace: transform ``model`` itself instead of a deep copy (saves the copy's memory; ``model`` must
             not be used for training or through its own forward afterwards).
+        for_compile: the copy will be compiled with ``torch.compile``: without ``options``, use
+            :data:`COMPILE_OPTIONS` instead of the defaults.
     Returns:
         :class:`InferenceModel` in eval mode on the model's device.
     """
-    options = replace(options or InferenceOptions(), **overrides)
+    default = COMPILE_OPTIONS if for_compile else InferenceOptions()
+    options = replace(options or default, **overrides)
     from las2.deploy.precision import check_precision
 
     options = replace(options, precision=check_precision(options.precision))

@@ -101,7 +101,7 @@ class CompiledModel:
             import warnings
 
             self.compiled = False
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             warnings.warn(
                 f"torch.compile failed, running {type(self.model).__name__} uncompiled: {reason}",
                 CompileFallbackWarning,

@@ -174,10 +174,10 @@ def measure_latency(
     net = net.to(dev).eval()
     params = sum(p.numel() for p in net.parameters())
     if optimize:  # the inference-only fast path of las2.deploy (BatchNorm folded, channels-last, ...)
-        from las2.deploy.inference import COMPILE_OPTIONS, optimize_for_inference
+        from las2.deploy.inference import optimize_for_inference
 
-        options = COMPILE_OPTIONS if compile else None  # compiled, plain blocks are faster than the GEMM blocks
-        net = optimize_for_inference(net, options, inplace=True, precision=precision)
+        # compiled, plain blocks are faster than the GEMM blocks (COMPILE_OPTIONS)
+        net = optimize_for_inference(net, inplace=True, for_compile=compile, precision=precision)
     if compile:
         net = torch.compile(net)
     if dev.type == "cuda":
