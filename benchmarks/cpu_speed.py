@@ -97,6 +97,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),
     "eager_bf16": ("original model, bf16 autocast (precision='bf16' without optimize)", None),
     "optimized_bf16": ("all optimisations, bf16 weights (precision='bf16')", {**_ALL, "precision": "bf16"}),
+    "bf16_no_onednn_fusion": (
+        "bf16 fast path with the GEMM blocks and separate activations instead of oneDNN fused epilogues",
+        {**_ALL, "precision": "bf16", "onednn_fusion": False},
+    ),
     "compiled_bf16": (
         "torch.compile of the bf16 fast path without GEMM blocks (inductor fuses the elementwise work)",
         {**_ALL, **_compile_options(), "precision": "bf16"},

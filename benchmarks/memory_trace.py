@@ -89,6 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", default=None)
     parser.add_argument("--precision", default="fp32", choices=("fp32", "bf16"))
     parser.add_argument("--no-optimize", action="store_true", help="the model as built, not the optimized copy")
+    parser.add_argument(
+        "--no-onednn-fusion",
+        action="store_true",
+        help="bf16: the GEMM blocks and separate activations instead of oneDNN fused epilogues",
+    )
     parser.add_argument("--size", type=int, nargs=2, default=(384, 1248), metavar=("H", "W"))
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--runs", type=int, default=2, help="forwards (the first one included)")
@@ -108,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     model = las2.create_model(args.model, weights=args.weights).eval()
     if not args.no_optimize:
-        model = optimize_for_inference(model, inplace=True, precision=args.precision)
+        model = optimize_for_inference(
+            model, inplace=True, precision=args.precision, onednn_fusion=not args.no_onednn_fusion
+        )
     h, w = args.size
     left = torch.rand(1, 3, h, w) * 255
     right = torch.rand(1, 3, h, w) * 255
@@ -140,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         "model": args.model,
         "precision": args.precision,
         "optimized": not args.no_optimize,
+        "onednn_fusion": not args.no_onednn_fusion,
         "size": [h, w],
         "threads": args.threads,
         "peak_rss_mb": round(_status_mb("VmHWM") - rss_base, 1),

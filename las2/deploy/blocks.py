@@ -7,10 +7,14 @@ row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, with
 
 - :class:`GemmFasterNetBlock`: FasterNet block as two GEMMs: BatchNorm and bias folded into the first, GELU in
   place, the residual accumulated by the second; temporaries in a reused :class:`Workspace`.
+- :class:`OneDNNFasterNetBlock`: the same block as two oneDNN inner products with the bias, GELU and residual
+  fused into them (the bfloat16 fast path).
+- :class:`ConvAct`: a convolution with its activation (ReLU, leaky ReLU, sigmoid, tanh) fused into one
+  oneDNN primitive.
 - :class:`GemmConv1x1`: any other 1×1 convolution as one GEMM.
 - :class:`ReplicatePadConv`: a replicate-padded convolution as pad + convolution, both channels-last.
-- :class:`FastInstanceNorm`: instance normalisation by column reductions over the pixel rows, keeping the
-  memory format of its input.
+- :class:`FastInstanceNorm`: instance normalisation of channels-last maps (batch statistics for one image,
+  column reductions over the pixel rows for several), keeping the memory format of its input.
 """
 
 from __future__ import annotations
@@ -32,6 +36,45 @@ def as_rows(x: Tensor) -> Tensor:
 def from_rows(rows: Tensor, batch: int, height: int, width: int) -> Tensor:
     """Inverse of :func:`as_rows`: (B·H·W)×C rows → B×C×H×W in channels-last memory format (a view)."""
     return rows.view(batch, height, width, rows.shape[1]).permute(0, 3, 1, 2)
+
+
+def onednn_fusion_available() -> bool:
+    """Whether this torch build has oneDNN's inner product and convolution with fused epilogues (x86/ARM CPU
+    builds with oneDNN)."""
+    return (
+        torch.backends.mkldnn.is_available()
+        and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+        and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+    )
+
+
+def _onednn_ready(x: Tensor, weight: Tensor) -> bool:
+    """True where a fused oneDNN primitive may run: CPU, float32/bfloat16 matching the weight, no autocast, no
+    gradients (the fused ops have no backward)."""
+    return (
+        x.device.type == "cpu"
+        and x.dtype == weight.dtype
+        and x.dtype in (torch.float32, torch.bfloat16)
+        and not torch.is_autocast_enabled("cpu")
+        and not torch.is_grad_enabled()
+    )
+
+
+def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor, int]:
+    """(PConv weight c×c×3×3, W1 hidden×dim, b1 hidden, W2 dim×hidden, c) of a trained FasterNet block, with
+    its BatchNorm folded into W1 and b1 (input order of W1: [PConv(x₁), x₂])."""
+    mixing = block.spatial_mixing
+    conv1, bn, act, conv2 = block.mlp
+    if not isinstance(act, nn.GELU) or act.approximate != "none":
+        raise ValueError("a FasterNet block for inference needs an exact (erf) GELU between its 1×1 convolutions")
+    first = nn.Conv2d(conv1.in_channels, conv1.out_channels, 1, bias=False)
+    first.weight = nn.Parameter(conv1.weight.detach().clone(), requires_grad=False)
+    if isinstance(bn, nn.BatchNorm2d):
+        fold_conv_bn(first, bn)
+    w1 = first.weight.detach()[:, :, 0, 0].contiguous()
+    b1 = first.bias.detach().clone() if first.bias is not None else torch.zeros(w1.shape[0])
+    w2 = conv2.weight.detach()[:, :, 0, 0].contiguous()
+    return mixing.partial_conv3.weight.detach().clone(), w1, b1, w2, int(mixing.dim_conv)
 
 
 # Temporaries smaller than this (elements) are allocated normally: the allocator serves them from its own
@@ -100,22 +143,12 @@ class GemmFasterNetBlock(nn.Module):
     ) -> None:
         super().__init__()
         self.min_workspace_elements = int(min_workspace_elements)
-        mixing = block.spatial_mixing
-        conv1, bn, act, conv2 = block.mlp
-        if not isinstance(act, nn.GELU) or act.approximate != "none":
-            raise ValueError("GemmFasterNetBlock expects an exact (erf) GELU between the two 1×1 convolutions")
+        pconv_weight, w1, bias, w2, self.dim_conv = fasternet_weights(block)
         self.workspace = workspace
-        self.dim_conv = int(mixing.dim_conv)
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
-        self.pconv.weight = nn.Parameter(mixing.partial_conv3.weight.detach().clone(), requires_grad=False)
-        first = nn.Conv2d(conv1.in_channels, conv1.out_channels, 1, bias=False)
-        first.weight = nn.Parameter(conv1.weight.detach().clone(), requires_grad=False)
-        if isinstance(bn, nn.BatchNorm2d):
-            fold_conv_bn(first, bn)
-        w1 = first.weight.detach()[:, :, 0, 0]  # hidden × dim, input order [PConv(x₁), x₂]
-        bias = first.bias.detach() if first.bias is not None else torch.zeros(w1.shape[0])
+        self.pconv.weight = nn.Parameter(pconv_weight, requires_grad=False)
         self.register_buffer("w1_aug_t", torch.cat([w1.t(), bias[None]], dim=0).contiguous())  # (dim+1)×hidden
-        self.register_buffer("w2_t", conv2.weight.detach()[:, :, 0, 0].t().contiguous())  # hidden × dim
+        self.register_buffer("w2_t", w2.t().contiguous())  # hidden × dim
 
     def forward(self, x: Tensor) -> Tensor:
         b, d, h, w = x.shape
@@ -140,6 +173,113 @@ class GemmFasterNetBlock(nn.Module):
         torch.mm(inputs, self.w1_aug_t, out=hidden)
         torch.ops.aten.gelu_(hidden)
         return from_rows(torch.addmm(rows, hidden, self.w2_t), b, h, w)
+
+
+class OneDNNFasterNetBlock(nn.Module):
+    """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1) as two oneDNN inner products with fused epilogues.
+
+    Built from a trained ``las2.models.layers.FasterNetBlock`` like :class:`GemmFasterNetBlock` (BatchNorm
+    folded into W1 and b1). The first inner product adds the bias and applies GELU to its output tile, the
+    second adds the residual x: the hidden activations are written once and read once, with no separate GELU,
+    bias or residual pass over memory. This is the block of the bfloat16 fast path (on two Sapphire Rapids
+    cores the block ran in 0.5–0.8× the time of :class:`GemmFasterNetBlock` in bf16; in fp32 it was not
+    faster). Where the fused primitives cannot run (no oneDNN, autocast, gradients, mismatched dtype) the same
+    function runs as plain ``F.linear`` calls. Input and output B×dim×H×W (output channels-last).
+    """
+
+    def __init__(self, block: nn.Module) -> None:
+        super().__init__()
+        pconv_weight, w1, b1, w2, self.dim_conv = fasternet_weights(block)
+        self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
+        self.pconv.weight = nn.Parameter(pconv_weight, requires_grad=False)
+        self.register_buffer("w1", w1)  # hidden × dim
+        self.register_buffer("b1", b1)  # hidden
+        self.register_buffer("w2", w2)  # dim × hidden
+        self.fused = onednn_fusion_available()
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, _, h, w = x.shape
+        c = self.dim_conv
+        rows = as_rows(x)
+        inputs = torch.cat([as_rows(self.pconv(x[:, :c])), rows[:, c:]], dim=1)
+        if self.fused and _onednn_ready(rows, self.w1):
+            hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
+            out = torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
+        else:
+            w1, b1, w2 = (t.to(rows.dtype) for t in (self.w1, self.b1, self.w2))
+            out = rows + F.linear(F.gelu(F.linear(inputs, w1, b1)), w2)
+        return from_rows(out, b, h, w)
+
+
+_ACTIVATIONS = {
+    "relu": torch.relu,
+    "leaky_relu": F.leaky_relu,
+    "sigmoid": torch.sigmoid,
+    "tanh": torch.tanh,
+    "none": lambda x, *_: x,
+}
+ACTIVATIONS = tuple(_ACTIVATIONS)
+"""Activations :class:`ConvAct` fuses into its convolution."""
+
+
+class ConvAct(nn.Module):
+    """act(conv(x)) for a trained ``nn.Conv2d`` (zero padding), ``act`` one of :data:`ACTIVATIONS`.
+
+    On the CPU, outside autocast and for float32/bfloat16 input, the activation is fused into the oneDNN
+    convolution; otherwise it is a plain convolution then the activation. ``weight`` may be given to replace
+    the convolution's (e.g. with reordered input channels), ``bias`` its bias, ``use_bias=False`` drops it;
+    ``negative_slope`` is leaky ReLU's slope. Input/output B×C×H×W (channels-last preferred).
+    """
+
+    def __init__(
+        self,
+        conv: nn.Conv2d,
+        act: str = "none",
+        weight: Tensor | None = None,
+        bias: Tensor | None = None,
+        use_bias: bool = True,
+        negative_slope: float = 0.01,
+    ) -> None:
+        super().__init__()
+        if act not in _ACTIVATIONS:
+            raise ValueError(f"act must be one of {list(ACTIVATIONS)}, got {act!r}")
+        if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+            raise ValueError("ConvAct needs a zero-padded Conv2d with numeric padding")
+        self.act = act
+        self.scalars = [float(negative_slope)] if act == "leaky_relu" else []
+        w = (conv.weight if weight is None else weight).detach().clone()
+        b = (conv.bias if bias is None else bias) if use_bias else None
+        self.register_buffer("weight", w.contiguous())  # plain layout: measured faster for the fused primitive
+        self.register_buffer("bias", None if b is None else b.detach().clone())
+        self.padding = list(conv.padding)
+        self.stride = list(conv.stride)
+        self.dilation = list(conv.dilation)
+        self.groups = int(conv.groups)
+        self.fused = fused_conv_available()
+
+    def forward(self, x: Tensor, add: Tensor | None = None) -> Tensor:
+        """act(conv(x) + add); ``add`` (optional) has the output's shape."""
+        weight = self.weight.to(x.dtype)
+        bias = None if self.bias is None else self.bias.to(x.dtype)
+        if self.fused and _onednn_ready(x, weight):
+            args = (weight, bias, self.padding, self.stride, self.dilation, self.groups)
+            if add is None:
+                return torch.ops.mkldnn._convolution_pointwise(x, *args, self.act, self.scalars, "")
+            if self.act == "relu":  # oneDNN fuses add then ReLU (other activations after an add are not fused)
+                return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
+        y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
+        if add is not None:
+            y = y + add
+        return _ACTIVATIONS[self.act](y, *self.scalars)
+
+    def extra_repr(self) -> str:
+        slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
+        return f"{tuple(self.weight.shape)}, act={self.act}{slope}, fused={self.fused}"
+
+
+def fused_conv_available() -> bool:
+    """Whether this torch build has oneDNN's convolution with a fused pointwise activation."""
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
 
 
 class GemmConv1x1(nn.Module):
@@ -217,8 +357,11 @@ class FastInstanceNorm(nn.Module):
     """(x − mean) / √(var + eps) per sample and channel over H×W (biased variance), keeping x's memory format.
 
     Same function as ``nn.InstanceNorm2d(affine=False, track_running_stats=False)``. Input/output B×C×H×W.
-    Channels-last input is treated as B×(H·W)×C pixel rows: two passes (mean, then centred square mean) of
-    column reductions, which measured ~2.5× faster than ``var_mean`` over the strided spatial axes.
+    For one channels-last image, these are batch-norm statistics over the batch of one: torch's channels-last
+    batch norm computes them in one fused pass with float32 accumulation (2.6× faster than the column
+    reductions in bf16, 1.7× in fp32, measured on a 40×96×312 map on two cores). Several channels-last images
+    are treated as B×(H·W)×C pixel rows: two passes (mean, then centred square mean) of column reductions,
+    which measured ~2.5× faster than ``var_mean`` over the strided spatial axes.
     """
 
     def __init__(self, eps: float = 1e-5) -> None:
@@ -230,6 +373,8 @@ class FastInstanceNorm(nn.Module):
         if not x.is_contiguous(memory_format=torch.channels_last) or x.is_contiguous():
             var, mean = torch.var_mean(x, dim=(2, 3), unbiased=False, keepdim=True)
             return (x - mean) * torch.rsqrt(var + self.eps)
+        if b == 1 and not torch.is_grad_enabled():
+            return F.batch_norm(x, None, None, training=True, eps=self.eps)
         pixels = x.permute(0, 2, 3, 1).reshape(b, h * w, c)  # a view
         centred = pixels - pixels.mean(dim=1, keepdim=True)
         var = torch.mean(centred * centred, dim=1, keepdim=True)

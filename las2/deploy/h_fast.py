@@ -31,74 +31,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
-from las2.deploy.blocks import as_rows, from_rows
+from las2.deploy.blocks import ConvAct, as_rows, from_rows
 from las2.models.update import MergedGateUpdateBlock
 from las2.models.upsampling import disparity_regression
-
-_ACTIVATIONS = {"relu": torch.relu, "sigmoid": torch.sigmoid, "tanh": torch.tanh, "none": lambda x: x}
-
-
-def fused_conv_available() -> bool:
-    """Whether this torch build has oneDNN's convolution with a fused pointwise activation."""
-    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
-
-
-class ConvAct(nn.Module):
-    """act(conv(x)) for a trained ``nn.Conv2d`` (zero padding), ``act`` one of relu, sigmoid, tanh, none.
-
-    On the CPU, outside autocast and for float32/bfloat16 input, the activation is fused into the oneDNN
-    convolution; otherwise it is a plain convolution then the activation. ``weight`` may be given to replace
-    the convolution's (e.g. with reordered input channels), ``bias`` its bias, ``use_bias=False`` drops it.
-    Input/output B×C×H×W (channels-last preferred).
-    """
-
-    def __init__(
-        self,
-        conv: nn.Conv2d,
-        act: str = "none",
-        weight: Tensor | None = None,
-        bias: Tensor | None = None,
-        use_bias: bool = True,
-    ) -> None:
-        super().__init__()
-        if act not in _ACTIVATIONS:
-            raise ValueError(f"act must be one of {sorted(_ACTIVATIONS)}, got {act!r}")
-        if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
-            raise ValueError("ConvAct needs a zero-padded Conv2d with numeric padding")
-        self.act = act
-        w = (conv.weight if weight is None else weight).detach().clone()
-        b = (conv.bias if bias is None else bias) if use_bias else None
-        self.register_buffer("weight", w.contiguous())  # plain layout: measured faster for the fused primitive
-        self.register_buffer("bias", None if b is None else b.detach().clone())
-        self.padding = list(conv.padding)
-        self.stride = list(conv.stride)
-        self.dilation = list(conv.dilation)
-        self.groups = int(conv.groups)
-        self.fused = fused_conv_available()
-
-    def forward(self, x: Tensor, add: Tensor | None = None) -> Tensor:
-        """act(conv(x) + add); ``add`` (optional) has the output's shape."""
-        weight = self.weight.to(x.dtype)
-        bias = None if self.bias is None else self.bias.to(x.dtype)
-        if (
-            self.fused
-            and x.device.type == "cpu"
-            and x.dtype in (torch.float32, torch.bfloat16)
-            and not torch.is_autocast_enabled("cpu")
-            and not torch.is_grad_enabled()
-        ):
-            args = (weight, bias, self.padding, self.stride, self.dilation, self.groups)
-            if add is None:
-                return torch.ops.mkldnn._convolution_pointwise(x, *args, self.act, [], "")
-            if self.act == "relu":  # oneDNN fuses add then ReLU (other activations after an add are not fused)
-                return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
-        y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
-        if add is not None:
-            y = y + add
-        return _ACTIVATIONS[self.act](y)
 
 
 def _pointwise(conv: nn.Module) -> tuple[Tensor, Tensor]:
@@ -263,4 +200,4 @@ class FusedUpdateBlock(nn.Module):
 def fp32_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
     """:func:`las2.models.upsampling.disparity_regression` of the logits as contiguous float32 (they come from a
     channels-last, possibly bfloat16, aggregation)."""
-    return disparity_regression(logits.float().contiguous())
+    return disparity_regression(logits.to(torch.float32, memory_format=torch.contiguous_format))

@@ -14,6 +14,10 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
 - ``gemm_blocks``: every FasterNet block becomes a :class:`las2.deploy.blocks.GemmFasterNetBlock` (BN folded,
   bias inside the GEMM, GELU in place, residual inside the GEMM), sharing one scratch
   :class:`las2.deploy.blocks.Workspace` (``reuse_buffers``);
+- ``onednn_fusion`` (with ``precision="bf16"``, where torch has oneDNN): the FasterNet blocks become
+  :class:`las2.deploy.blocks.OneDNNFasterNetBlock` instead (two oneDNN inner products with bias, GELU and
+  residual fused), and convolutions followed by ReLU / leaky ReLU become :class:`las2.deploy.blocks.ConvAct`
+  (the activation fused into the convolution);
 - ``fold_bn``: every remaining BatchNorm is folded into the convolution before it;
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
@@ -48,12 +52,15 @@ import torch
 from torch import Tensor, nn
 
 from las2.deploy.blocks import (
+    ConvAct,
     FastInstanceNorm,
     GemmConv1x1,
     GemmFasterNetBlock,
+    OneDNNFasterNetBlock,
     ReplicatePadConv,
     Workspace,
     is_pointwise,
+    onednn_fusion_available,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
 
@@ -74,6 +81,7 @@ class InferenceOptions:
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
     fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
+    onednn_fusion: bool = True  # bf16: oneDNN primitives with fused epilogues (FasterNet blocks, conv + activation)
 
     def describe(self) -> str:
         """Short text listing the enabled options (for benchmark tables)."""
@@ -109,10 +117,49 @@ def _is_plain_instance_norm(module: nn.Module) -> bool:
     return isinstance(module, nn.InstanceNorm2d) and not module.affine and not module.track_running_stats
 
 
+def _uses_onednn_fusion(options: InferenceOptions) -> bool:
+    return options.onednn_fusion and options.precision == "bf16" and onednn_fusion_available()
+
+
+_FUSABLE_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU)
+
+
+def fuse_conv_activations(model: nn.Module) -> int:
+    """In every ``nn.Sequential`` of ``model``, a zero-padded ``nn.Conv2d`` followed (after any ``nn.Identity``,
+    such as a folded BatchNorm) by ReLU or leaky ReLU becomes one :class:`ConvAct`; the activation becomes
+    ``nn.Identity``. In place; returns the number fused. Same function (the activation runs in the
+    convolution's epilogue)."""
+    fused = 0
+    for module in list(model.modules()):
+        if not isinstance(module, nn.Sequential):
+            continue
+        names = list(module._modules)
+        for index, name in enumerate(names):
+            conv = module._modules[name]
+            if type(conv) is not nn.Conv2d or conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+                continue
+            after = index + 1
+            while after < len(names) and isinstance(module._modules[names[after]], nn.Identity):
+                after += 1
+            act = module._modules[names[after]] if after < len(names) else None
+            if not isinstance(act, _FUSABLE_ACTIVATIONS):
+                continue
+            if isinstance(act, nn.LeakyReLU):
+                module._modules[name] = ConvAct(conv, "leaky_relu", negative_slope=act.negative_slope)
+            else:
+                module._modules[name] = ConvAct(conv, "relu")
+            module._modules[names[after]] = nn.Identity()
+            fused += 1
+    return fused
+
+
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
     counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
-    if options.gemm_blocks:
+    counts["onednn_blocks"] = 0
+    if options.gemm_blocks and _uses_onednn_fusion(options):
+        counts["onednn_blocks"] = _replace_modules(model, _is_fasternet_block, OneDNNFasterNetBlock)
+    elif options.gemm_blocks:
         workspace = Workspace() if options.reuse_buffers else None
         counts["gemm_blocks"] = _replace_modules(
             model, _is_fasternet_block, lambda block: GemmFasterNetBlock(block, workspace)
@@ -224,13 +271,14 @@ folded, plain convolutions (runtimes fuse and lay them out themselves) and its e
 Gather cost volume and explicit channel softmaxes instead of a 48-step loop and Softmax on a non-last axis."""
 
 
-COMPILE_OPTIONS = InferenceOptions(gemm_blocks=False, reuse_buffers=False, fast_h=False)
+COMPILE_OPTIONS = InferenceOptions(gemm_blocks=False, reuse_buffers=False, fast_h=False, onednn_fusion=False)
 """Options of a copy that ``torch.compile`` will compile: the fast path without the GEMM blocks, whose reused
-workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse, and without LAS2-H's CPU
-components (their fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain
-blocks' elementwise work itself: LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, 134–154 ms compiled
-against 154–195 ms for the eager fast path in the same windows (``benchmarks/cpu_speed.py --variants
-optimized_bf16 compiled_bf16``); compiled with the GEMM blocks it was slower than eager (199 against 166 ms)."""
+workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse, without the oneDNN fused blocks
+of bf16 (dynamo cannot trace ``torch.ops.mkldnn._linear_pointwise``), and without LAS2-H's CPU components (their
+fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain blocks' elementwise
+work itself. LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, one window (``benchmarks/cpu_speed.py
+--variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 141 ms, eager with the GEMM blocks
+147 ms, eager with the oneDNN fused blocks (the default) 130 ms."""
 
 
 def optimize_for_inference(
@@ -276,4 +324,7 @@ def optimize_for_inference(
             GenericOptimizationWarning,
             stacklevel=2,
         )
+    # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
+    # layout and dtype changes (ConvAct keeps its weight in the plain layout, measured faster).
+    counts["conv_activations"] = fuse_conv_activations(work) if _uses_onednn_fusion(options) else 0
     return InferenceModel(work, options, counts).eval()

@@ -108,7 +108,8 @@ def softmax_context_upsample(disparity: Tensor, logits: Tensor, rows_per_chunk: 
     for y0 in range(0, h, rows_per_chunk):
         y1 = min(h, y0 + rows_per_chunk)
         rows = y1 - y0
-        band = logits[:, :, y0 * sy : y1 * sy].float().contiguous()  # plain layout, one band at a time
+        # plain float32 layout, one band at a time, in one copy (cast and layout change together)
+        band = logits[:, :, y0 * sy : y1 * sy].to(torch.float32, memory_format=torch.contiguous_format)
         weights = torch.softmax(band, dim=1).view(b, 9, rows, sy, w, sx)
         weights.mul_(neighbours[:, :, y0:y1].view(b, 9, rows, 1, w, 1))
         torch.sum(weights, dim=1, out=out[:, y0:y1])
@@ -143,7 +144,7 @@ class SoftArgmax(nn.Module):
         if self.mode == "graph":
             return graph_disparity_regression(logits.float())
         if self.mode == "float32":
-            return disparity_regression(logits.float().contiguous())
+            return disparity_regression(logits.to(torch.float32, memory_format=torch.contiguous_format))
         return disparity_regression(logits)
 
     def extra_repr(self) -> str:

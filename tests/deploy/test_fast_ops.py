@@ -9,7 +9,16 @@ import pytest
 import torch
 from torch import nn
 
-from las2.deploy.blocks import FastInstanceNorm, GemmFasterNetBlock, Workspace
+from las2.deploy.blocks import (
+    ConvAct,
+    FastInstanceNorm,
+    GemmFasterNetBlock,
+    OneDNNFasterNetBlock,
+    Workspace,
+    fused_conv_available,
+    onednn_fusion_available,
+)
+from las2.deploy.inference import InferenceOptions, fuse_conv_activations, optimize_for_inference
 from las2.models.layers import FasterNetBlock, instance_norm
 
 CL = torch.channels_last
@@ -46,10 +55,106 @@ def test_gemm_block_rejects_tanh_gelu():
         GemmFasterNetBlock(block)
 
 
+@pytest.mark.parametrize("batch", [1, 2], ids=["one-image", "two-images"])
 @pytest.mark.parametrize("channels_last", [False, True])
-def test_fast_instance_norm_matches(channels_last):
+def test_fast_instance_norm_matches(channels_last, batch):
     torch.manual_seed(0)
-    x = torch.randn(2, 5, 7, 9) * 3 + 1
+    x = torch.randn(batch, 5, 7, 9) * 3 + 1
+    x[:, 2] += 40.0  # a channel whose mean dwarfs its spread
     expected = instance_norm(5)(x)
     xin = x.contiguous(memory_format=CL) if channels_last else x
-    torch.testing.assert_close(FastInstanceNorm(1e-5)(xin), expected, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():
+        out = FastInstanceNorm(1e-5)(xin)
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+    assert out.is_contiguous(memory_format=CL) == channels_last
+
+
+def test_fast_instance_norm_bf16_one_image_close_to_fp32():
+    torch.manual_seed(0)
+    x = (torch.randn(1, 40, 24, 78) * 3 + 1).contiguous(memory_format=CL)
+    with torch.no_grad():
+        out = FastInstanceNorm(1e-5)(x.bfloat16())
+    assert out.dtype == torch.bfloat16
+    torch.testing.assert_close(out.float(), instance_norm(40)(x), rtol=0.02, atol=0.05)
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["onednn", "plain"])
+@pytest.mark.parametrize("dim,ratio", [(48, 4.0), (40, 2.0)])
+def test_onednn_fasternet_block_matches_block(dim, ratio, fused, randomize_bn):
+    if fused and not onednn_fusion_available():
+        pytest.skip("this torch build has no oneDNN inner product with fused epilogues")
+    torch.manual_seed(0)
+    block = randomize_bn(FasterNetBlock(dim, ratio)).eval()
+    fast = OneDNNFasterNetBlock(block)
+    fast.fused = fused
+    x = torch.randn(2, dim, 6, 10)
+    expected = block(x)
+    with torch.inference_mode():
+        out = fast(x.contiguous(memory_format=CL))
+    torch.testing.assert_close(out, expected, rtol=1e-4, atol=1e-4)
+    assert out.is_contiguous(memory_format=CL)
+    with torch.inference_mode():
+        low = fast.bfloat16()(x.bfloat16().contiguous(memory_format=CL))
+    assert low.dtype == torch.bfloat16
+    scale = expected.abs().max().item()
+    assert (low.float() - expected).abs().max().item() <= 0.03 * scale
+
+
+@pytest.mark.parametrize("act", ["relu", "leaky_relu", "sigmoid", "tanh", "none"])
+@pytest.mark.parametrize("fused", [True, False])
+def test_conv_act_matches_conv_then_activation(act, fused):
+    if fused and not fused_conv_available():
+        pytest.skip("this torch build has no oneDNN fused convolution")
+    torch.manual_seed(0)
+    conv = nn.Conv2d(12, 8, 3, 1, 1)
+    module = ConvAct(conv, act, negative_slope=0.2)
+    module.fused = fused
+    x = torch.randn(2, 12, 9, 14).contiguous(memory_format=torch.channels_last)
+    add = torch.randn(2, 8, 9, 14)
+    ref_fn = {
+        "relu": torch.relu,
+        "leaky_relu": lambda t: torch.nn.functional.leaky_relu(t, 0.2),
+        "sigmoid": torch.sigmoid,
+        "tanh": torch.tanh,
+        "none": lambda t: t,
+    }[act]
+    with torch.no_grad():
+        torch.testing.assert_close(module(x), ref_fn(conv(x)), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(module(x, add=add), ref_fn(conv(x) + add), atol=1e-5, rtol=1e-5)
+    no_bias = ConvAct(conv, act, use_bias=False, negative_slope=0.2)
+    with torch.no_grad():
+        torch.testing.assert_close(no_bias(x), ref_fn(conv(x) - conv.bias.view(1, -1, 1, 1)), atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError):
+        ConvAct(conv, "gelu")
+
+
+def test_fuse_conv_activations_keeps_the_function():
+    torch.manual_seed(0)
+    model = nn.Sequential(
+        nn.Sequential(nn.Conv2d(3, 8, 3, 1, 1), nn.Identity(), nn.LeakyReLU(0.2, inplace=True)),
+        nn.Sequential(nn.Conv2d(8, 8, 3, 1, 1), nn.ReLU()),
+        nn.Sequential(nn.Conv2d(8, 8, 3, 1, 1, padding_mode="replicate"), nn.ReLU()),  # not zero-padded: kept
+        nn.Sequential(nn.Conv2d(8, 4, 3, 1, 1), nn.InstanceNorm2d(4), nn.ReLU()),  # norm in between: kept
+    ).eval()
+    x = torch.randn(1, 3, 10, 12)
+    with torch.no_grad():
+        expected = model(x)
+        assert fuse_conv_activations(model) == 2
+        torch.testing.assert_close(model(x), expected, atol=1e-5, rtol=1e-5)
+    kinds = [[type(m).__name__ for m in seq] for seq in model]
+    assert kinds[0] == ["ConvAct", "Identity", "Identity"] and kinds[1] == ["ConvAct", "Identity"]
+    assert kinds[2] == ["Conv2d", "ReLU"] and kinds[3] == ["Conv2d", "InstanceNorm2d", "ReLU"]
+    assert model[0][0].act == "leaky_relu" and model[0][0].scalars == [0.2]
+
+
+@pytest.mark.parametrize("precision,onednn", [("bf16", True), ("bf16", False), ("fp32", True)])
+def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
+    if not onednn_fusion_available():
+        pytest.skip("this torch build has no oneDNN fused primitives")
+    fast = optimize_for_inference(model_s, InferenceOptions(precision=precision, onednn_fusion=onednn))
+    blocks = [type(m) for m in fast.modules() if isinstance(m, (OneDNNFasterNetBlock, GemmFasterNetBlock))]
+    fused = precision == "bf16" and onednn
+    assert set(blocks) == ({OneDNNFasterNetBlock} if fused else {GemmFasterNetBlock})
+    assert fast.counts["onednn_blocks"] == (len(blocks) if fused else 0)
+    assert (fast.counts["conv_activations"] > 0) == fused
+    assert any(isinstance(m, ConvAct) for m in fast.modules()) == fused

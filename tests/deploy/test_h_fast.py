@@ -9,33 +9,11 @@ import torch
 from torch import nn
 
 import las2
-from las2.deploy.h_fast import ConvAct, FusedUpdateBlock, fused_conv_available
+from las2.deploy.h_fast import FusedUpdateBlock
 from las2.deploy.inference import InferenceOptions, optimize_for_inference
 from las2.models.cost_volume import groupwise_correlation, groupwise_volume_pixels
 from las2.models.lookup import GridSampleEncoding, PixelRowEncoding
 from las2.models.update import UpdateBlock
-
-
-@pytest.mark.parametrize("act", ["relu", "sigmoid", "tanh", "none"])
-@pytest.mark.parametrize("fused", [True, False])
-def test_conv_act_matches_conv_then_activation(act, fused):
-    if fused and not fused_conv_available():
-        pytest.skip("this torch build has no oneDNN fused convolution")
-    torch.manual_seed(0)
-    conv = nn.Conv2d(12, 8, 3, 1, 1)
-    module = ConvAct(conv, act)
-    module.fused = fused
-    x = torch.randn(2, 12, 9, 14).contiguous(memory_format=torch.channels_last)
-    add = torch.randn(2, 8, 9, 14)
-    ref_fn = {"relu": torch.relu, "sigmoid": torch.sigmoid, "tanh": torch.tanh, "none": lambda t: t}[act]
-    with torch.no_grad():
-        torch.testing.assert_close(module(x), ref_fn(conv(x)), atol=1e-5, rtol=1e-5)
-        torch.testing.assert_close(module(x, add=add), ref_fn(conv(x) + add), atol=1e-5, rtol=1e-5)
-    no_bias = ConvAct(conv, act, use_bias=False)
-    with torch.no_grad():
-        torch.testing.assert_close(no_bias(x), ref_fn(conv(x) - conv.bias.view(1, -1, 1, 1)), atol=1e-5, rtol=1e-5)
-    with pytest.raises(ValueError):
-        ConvAct(conv, "gelu")
 
 
 def test_groupwise_volume_pixels_is_the_permuted_volume():
