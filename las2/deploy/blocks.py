@@ -9,6 +9,8 @@ row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, with
   place, the residual accumulated by the second; temporaries in a reused :class:`Workspace`.
 - :class:`OneDNNFasterNetBlock`: the same block as two oneDNN inner products with the bias, GELU and residual
   fused into them (the bfloat16 fast path).
+- :class:`OneDNNStripAttention`: the aggregation's strip attention with its three branch sums and its gate
+  fused into oneDNN primitives (the bfloat16 fast path).
 - :class:`ConvAct`: a convolution with its activation (ReLU, leaky ReLU, sigmoid, tanh) fused into one
   oneDNN primitive.
 - :class:`GemmConv1x1`: any other 1×1 convolution as one GEMM.
@@ -209,6 +211,66 @@ class OneDNNFasterNetBlock(nn.Module):
             w1, b1, w2 = (t.to(rows.dtype) for t in (self.w1, self.b1, self.w2))
             out = rows + F.linear(F.gelu(F.linear(inputs, w1, b1)), w2)
         return from_rows(out, b, h, w)
+
+
+class OneDNNStripAttention(nn.Module):
+    """``las2.models.aggregation.StripAttention`` with its sums and its gate inside oneDNN primitives.
+
+    a = Conv1×1(guide); s = a + Σ_k V_k(H_k(a)) over the strips k = 7, 11, 21 (depthwise 1×k then k×1); returns
+    Conv1×1(s) ⊙ cost. The first vertical strip convolution adds ``a`` inside its primitive, the next two
+    accumulate into that sum in place, and the final 1×1 convolution multiplies by ``cost`` in its epilogue:
+    no separate add or multiply pass over the B×C×h×w maps. Built from a trained strip attention after the
+    inference transforms (its 1×1 convolutions may be :class:`GemmConv1x1`). Where the fused primitives cannot
+    run, the same function runs as plain convolutions. Inputs cost B×C×h×w, guide B×C_guide×h×w; output
+    B×C×h×w channels-last.
+    """
+
+    def __init__(self, attention: nn.Module) -> None:
+        super().__init__()
+        self.conv0 = attention.conv0
+        self.horizontal = nn.ModuleList([getattr(attention, f"conv{i}_1") for i in range(3)])
+        verticals = [getattr(attention, f"conv{i}_2") for i in range(3)]
+        self.vertical_padding = [list(v.padding) for v in verticals]
+        self.groups = int(verticals[0].groups)
+        for i, v in enumerate(verticals):
+            self.register_buffer(f"vertical{i}_weight", v.weight.detach().contiguous())  # plain layout
+            self.register_buffer(f"vertical{i}_bias", v.bias.detach().clone())
+        conv3 = attention.conv3
+        if isinstance(conv3, GemmConv1x1):
+            weight, bias = conv3.weight_t.detach().t(), conv3.bias
+        else:
+            weight, bias = conv3.weight.detach()[:, :, 0, 0], conv3.bias
+        self.register_buffer("gate_weight", weight.contiguous())  # C_out × C_in
+        self.register_buffer("gate_bias", bias.detach().clone())
+        self.fused = onednn_fusion_available()
+
+    def _vertical(self, index: int) -> tuple[Tensor, Tensor, list[int], list[int], list[int], int]:
+        weight = getattr(self, f"vertical{index}_weight")
+        bias = getattr(self, f"vertical{index}_bias")
+        return weight, bias, self.vertical_padding[index], [1, 1], [1, 1], self.groups
+
+    def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
+        a = self.conv0(guide)
+        strips = [conv(a) for conv in self.horizontal]
+        if self.fused and _onednn_ready(a, self.gate_weight):
+            binary = torch.ops.mkldnn._convolution_pointwise.binary
+            total = binary(strips[0], a, *self._vertical(0), "add", None, None, [], "")
+            for index in (1, 2):
+                torch.ops.mkldnn._convolution_pointwise_.binary(
+                    total, strips[index], *self._vertical(index), "add", None, None, [], ""
+                )
+            b, _, h, w = total.shape
+            rows = torch.ops.mkldnn._linear_pointwise.binary(
+                as_rows(total), as_rows(cost), self.gate_weight, self.gate_bias, "mul"
+            )
+            return from_rows(rows, b, h, w)
+        total = a
+        for index, strip in enumerate(strips):
+            weight, bias, padding, stride, dilation, groups = self._vertical(index)
+            total = total + F.conv2d(strip, weight.to(a.dtype), bias.to(a.dtype), stride, padding, dilation, groups)
+        b, _, h, w = total.shape
+        gate = F.linear(as_rows(total), self.gate_weight.to(a.dtype), self.gate_bias.to(a.dtype))
+        return from_rows(gate * as_rows(cost), b, h, w)
 
 
 _ACTIVATIONS = {

@@ -35,7 +35,6 @@ from torch import Tensor, nn
 
 from las2.deploy.blocks import ConvAct, as_rows, from_rows
 from las2.models.update import MergedGateUpdateBlock
-from las2.models.upsampling import disparity_regression
 
 
 def _pointwise(conv: nn.Module) -> tuple[Tensor, Tensor]:
@@ -195,9 +194,3 @@ class FusedUpdateBlock(nn.Module):
         delta = self.head_out(self.head_blocks(self.head_in(h_new)))
         mask = 0.25 * self.mask2(self.mask1(h_new)) if need_mask else None
         return h_new, mask, delta
-
-
-def fp32_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
-    """:func:`las2.models.upsampling.disparity_regression` of the logits as contiguous float32 (they come from a
-    channels-last, possibly bfloat16, aggregation)."""
-    return disparity_regression(logits.to(torch.float32, memory_format=torch.contiguous_format))

@@ -16,8 +16,9 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
   :class:`las2.deploy.blocks.Workspace` (``reuse_buffers``);
 - ``onednn_fusion`` (with ``precision="bf16"``, where torch has oneDNN): the FasterNet blocks become
   :class:`las2.deploy.blocks.OneDNNFasterNetBlock` instead (two oneDNN inner products with bias, GELU and
-  residual fused), and convolutions followed by ReLU / leaky ReLU become :class:`las2.deploy.blocks.ConvAct`
-  (the activation fused into the convolution);
+  residual fused), the aggregation's strip attentions :class:`las2.deploy.blocks.OneDNNStripAttention`
+  (branch sums and gate inside the convolutions), and convolutions followed by ReLU / leaky ReLU become
+  :class:`las2.deploy.blocks.ConvAct` (the activation fused into the convolution);
 - ``fold_bn``: every remaining BatchNorm is folded into the convolution before it;
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
@@ -57,6 +58,7 @@ from las2.deploy.blocks import (
     GemmConv1x1,
     GemmFasterNetBlock,
     OneDNNFasterNetBlock,
+    OneDNNStripAttention,
     ReplicatePadConv,
     Workspace,
     is_pointwise,
@@ -111,6 +113,12 @@ def _is_fasternet_block(module: nn.Module) -> bool:
     from las2.models.layers import FasterNetBlock
 
     return isinstance(module, FasterNetBlock)
+
+
+def _is_strip_attention(module: nn.Module) -> bool:
+    from las2.models.aggregation import StripAttention
+
+    return isinstance(module, StripAttention)
 
 
 def _is_plain_instance_norm(module: nn.Module) -> bool:
@@ -325,6 +333,9 @@ def optimize_for_inference(
             stacklevel=2,
         )
     # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
-    # layout and dtype changes (ConvAct keeps its weight in the plain layout, measured faster).
-    counts["conv_activations"] = fuse_conv_activations(work) if _uses_onednn_fusion(options) else 0
+    # layout and dtype changes (the fused convolutions keep their weights in the plain layout, measured faster).
+    counts["conv_activations"] = counts["strip_attentions"] = 0
+    if _uses_onednn_fusion(options):
+        counts["conv_activations"] = fuse_conv_activations(work)
+        counts["strip_attentions"] = _replace_modules(work, _is_strip_attention, OneDNNStripAttention)
     return InferenceModel(work, options, counts).eval()

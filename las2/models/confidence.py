@@ -38,6 +38,12 @@ def matching_spread(prob: Tensor, disparity: Tensor) -> Tensor:
         float32 B×1×h×w σ ≥ 0.
     """
     prob = prob.float()
+    if prob.shape[1] > 1 and prob.is_contiguous(memory_format=torch.channels_last):
+        # Channels-last probabilities (the fast inference path): the same sum over contiguous pixel rows.
+        rows = prob.permute(0, 2, 3, 1)  # B×h×w×D, a contiguous view
+        values = torch.arange(prob.shape[1], device=prob.device).to(prob.dtype)
+        deviation = values - disparity.float().permute(0, 2, 3, 1)  # B×h×w×D, squared and weighted in place
+        return deviation.square_().mul_(rows).sum(dim=3).sqrt().unsqueeze(1)
     values = torch.arange(prob.shape[1], device=prob.device).to(prob.dtype).view(1, -1, 1, 1)
     deviation = values - disparity.float()  # the only B×D×h×w temporary: squared and weighted in place
     variance = deviation.square_().mul_(prob).sum(dim=1, keepdim=True)

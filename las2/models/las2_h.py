@@ -192,11 +192,11 @@ class LAS2H(nn.Module):
         dtype = torch.bfloat16 if options.precision == "bf16" else None
         self.compute_format = (dtype, torch.channels_last if options.channels_last else None)
         if options.fast_h and options.channels_last:
-            from las2.deploy.h_fast import FusedUpdateBlock, fp32_disparity_regression
-            from las2.models.upsampling import softmax_context_upsample
+            from las2.deploy.h_fast import FusedUpdateBlock
+            from las2.models.upsampling import pixel_row_disparity_regression, softmax_context_upsample
 
             self.encoding = PixelRowEncoding()
-            self.regression = fp32_disparity_regression
+            self.regression = pixel_row_disparity_regression
             self.upsample = softmax_context_upsample
             self.update_block = FusedUpdateBlock(self.update_block)
         elif options.graph_ops:

@@ -5,6 +5,8 @@ references in ``tests/models/test_cost_volume.py`` and ``tests/models/test_upsam
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torch import nn
@@ -12,8 +14,10 @@ from torch import nn
 from las2.deploy.blocks import (
     ConvAct,
     FastInstanceNorm,
+    GemmConv1x1,
     GemmFasterNetBlock,
     OneDNNFasterNetBlock,
+    OneDNNStripAttention,
     Workspace,
     fused_conv_available,
     onednn_fusion_available,
@@ -100,6 +104,34 @@ def test_onednn_fasternet_block_matches_block(dim, ratio, fused, randomize_bn):
     assert (low.float() - expected).abs().max().item() <= 0.03 * scale
 
 
+@pytest.mark.parametrize("fused", [True, False], ids=["onednn", "plain"])
+@pytest.mark.parametrize("gemm_1x1", [True, False], ids=["gemm-1x1", "conv-1x1"])
+def test_onednn_strip_attention_matches_attention(fused, gemm_1x1):
+    if fused and not onednn_fusion_available():
+        pytest.skip("this torch build has no oneDNN fused primitives")
+    from las2.models.aggregation import StripAttention
+
+    torch.manual_seed(0)
+    attention = StripAttention(24, 16).eval()
+    for p in attention.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    cost, guide = torch.randn(2, 24, 30, 34), torch.randn(2, 16, 30, 34)
+    with torch.no_grad():
+        expected = attention(cost, guide)
+        work = copy.deepcopy(attention).to(memory_format=CL)
+        if gemm_1x1:
+            work.conv0, work.conv3 = GemmConv1x1(work.conv0), GemmConv1x1(work.conv3)
+        fast = OneDNNStripAttention(work)
+        fast.fused = fused
+        out = fast(cost.contiguous(memory_format=CL), guide.contiguous(memory_format=CL))
+        torch.testing.assert_close(out, expected, rtol=1e-4, atol=1e-4)
+        low = copy.deepcopy(fast).bfloat16()(
+            cost.bfloat16().contiguous(memory_format=CL), guide.bfloat16().contiguous(memory_format=CL)
+        )
+    assert low.dtype == torch.bfloat16
+    assert (low.float() - expected).abs().max().item() <= 0.03 * expected.abs().max().item()
+
+
 @pytest.mark.parametrize("act", ["relu", "leaky_relu", "sigmoid", "tanh", "none"])
 @pytest.mark.parametrize("fused", [True, False])
 def test_conv_act_matches_conv_then_activation(act, fused):
@@ -157,4 +189,5 @@ def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
     assert set(blocks) == ({OneDNNFasterNetBlock} if fused else {GemmFasterNetBlock})
     assert fast.counts["onednn_blocks"] == (len(blocks) if fused else 0)
     assert (fast.counts["conv_activations"] > 0) == fused
+    assert fast.counts["strip_attentions"] == (3 if fused else 0)
     assert any(isinstance(m, ConvAct) for m in fast.modules()) == fused

@@ -49,6 +49,16 @@ def test_spread_of_known_distributions() -> None:
     torch.testing.assert_close(matching_spread(prob, disp)[0, 0, 0], torch.tensor([0.0, 1.0, 12.5]))
 
 
+def test_spread_is_the_same_for_channels_last_probabilities() -> None:
+    torch.manual_seed(0)
+    prob = torch.softmax(torch.randn(2, 48, 6, 9) * 3, dim=1)
+    disparity = (prob * torch.arange(48.0).view(1, -1, 1, 1)).sum(dim=1, keepdim=True)
+    expected = matching_spread(prob, disparity)
+    out = matching_spread(prob.contiguous(memory_format=torch.channels_last), disparity)
+    assert out.shape == (2, 1, 6, 9)
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+
+
 def test_binomial_filter_removes_the_two_pixel_pattern_and_keeps_ramps() -> None:
     y, x = torch.meshgrid(torch.arange(12.0), torch.arange(16.0), indexing="ij")
     checker = ((y + x) % 2).view(1, 1, 12, 16)

@@ -12,6 +12,7 @@ from las2.models.upsampling import (
     disparity_regression,
     graph_context_upsample,
     graph_disparity_regression,
+    pixel_row_disparity_regression,
     softmax_context_upsample,
 )
 
@@ -67,6 +68,22 @@ def test_soft_argmax_modes(mode):
         assert d.dtype == torch.bfloat16
         return
     assert d.dtype == p.dtype == torch.float32 and d.shape == (1, 1, 3, 4)
+    torch.testing.assert_close(d, ref_d, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("layout", ["plain", "channels_last", "bf16_channels_last"])
+def test_pixel_row_regression_matches_reference(layout):
+    torch.manual_seed(3)
+    logits = torch.randn(2, 48, 5, 7) * 4
+    if layout == "bf16_channels_last":
+        logits = logits.bfloat16()
+    ref_d, ref_p = disparity_regression(logits.float())
+    if layout != "plain":
+        logits = logits.contiguous(memory_format=CL)
+    d, p = pixel_row_disparity_regression(logits)
+    assert d.shape == (2, 1, 5, 7) and p.shape == (2, 48, 5, 7) and d.dtype == p.dtype == torch.float32
+    assert p.is_contiguous(memory_format=CL)
     torch.testing.assert_close(d, ref_d, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
 
