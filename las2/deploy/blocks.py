@@ -62,6 +62,15 @@ def _onednn_ready(x: Tensor, weight: Tensor) -> bool:
     )
 
 
+def chunk_rows(rows: int, hidden: int, chunk_elements: int | None) -> int:
+    """Rows per chunk so that a chunk of hidden activations has about ``chunk_elements`` elements (all rows
+    when ``chunk_elements`` is None)."""
+    if chunk_elements is None or rows * hidden <= chunk_elements:
+        return max(1, rows)
+    chunks = -(-rows * hidden // chunk_elements)
+    return -(-rows // chunks)  # chunks of equal size (the last one at most ``chunks`` rows shorter)
+
+
 def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor, int]:
     """(PConv weight c×c×3×3, W1 hidden×dim, b1 hidden, W2 dim×hidden, c) of a trained FasterNet block, with
     its BatchNorm folded into W1 and b1 (input order of W1: [PConv(x₁), x₂])."""
@@ -79,6 +88,12 @@ def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor,
     return mixing.partial_conv3.weight.detach().clone(), w1, b1, w2, int(mixing.dim_conv)
 
 
+# The FasterNet blocks compute their hidden activations in chunks of pixel rows of about this many elements
+# (2 MB in bf16, 4 MB in fp32) instead of all at once (up to 29952×192 at 384×1248): the peak memory of a block
+# drops by the rest of the hidden map, and the heap fragments less (LAS2-S bf16 peak RSS 172–180 → 152–159 MB),
+# at the same speed (each chunk is written and read back while it is in cache).
+HIDDEN_CHUNK_ELEMENTS = 1 << 20
+
 # Temporaries smaller than this (elements) are allocated normally: the allocator serves them from its own
 # free lists without page faults, and a fresh buffer measured as fast or faster.
 WORKSPACE_MIN_ELEMENTS = 1 << 20
@@ -87,9 +102,10 @@ WORKSPACE_MIN_ELEMENTS = 1 << 20
 class Workspace:
     """Scratch memory reused by consecutive layers of one model (one buffer per thread and slot).
 
-    Large temporaries that die inside a layer (a FasterNet block's hidden activations, up to 9×H/4×W/4×4r
-    floats) are written into a kept buffer instead of fresh allocations: a fresh multi-megabyte allocation
-    costs page faults on every call, because the allocator hands such blocks back to the OS when freed.
+    Large temporaries that die inside a layer (a chunk of a FasterNet block's hidden activations, about
+    :data:`HIDDEN_CHUNK_ELEMENTS` floats) are written into a kept buffer instead of fresh allocations: a fresh
+    multi-megabyte allocation costs page faults on every call, because the allocator hands such blocks back to
+    the OS when freed.
     Layers run one after another, so one buffer per slot is enough; buffers are per thread, so a model may be
     called from several threads at once.
     """
@@ -132,8 +148,9 @@ class GemmFasterNetBlock(nn.Module):
     Built from a trained ``las2.models.layers.FasterNetBlock`` (``spatial_mixing.partial_conv3`` then
     ``mlp = [Conv1×1, BN, GELU, Conv1×1]``). The BatchNorm is folded into W1 and b1, and the bias rides in the
     first GEMM as an extra input column of ones (no separate broadcast pass); GELU runs in place; the
-    residual is the accumulator of the second GEMM. With a :class:`Workspace` the concatenated input and the
-    hidden activations live in reused buffers when they have at least ``min_workspace_elements`` elements.
+    residual is the accumulator of the second GEMM. With a :class:`Workspace` the rows run in chunks of about
+    ``chunk_elements`` hidden activations (None: all at once), and each chunk's concatenated input and hidden
+    activations live in reused buffers when they have at least ``min_workspace_elements`` elements.
     Input and output B×dim×H×W (output channels-last). Exact up to float summation order (≈1e-6 relative).
     """
 
@@ -142,9 +159,11 @@ class GemmFasterNetBlock(nn.Module):
         block: nn.Module,
         workspace: Workspace | None = None,
         min_workspace_elements: int = WORKSPACE_MIN_ELEMENTS,
+        chunk_elements: int | None = HIDDEN_CHUNK_ELEMENTS,
     ) -> None:
         super().__init__()
         self.min_workspace_elements = int(min_workspace_elements)
+        self.chunk_elements = chunk_elements
         pconv_weight, w1, bias, w2, self.dim_conv = fasternet_weights(block)
         self.workspace = workspace
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
@@ -159,9 +178,10 @@ class GemmFasterNetBlock(nn.Module):
         rows = as_rows(x)
         mixed = as_rows(self.pconv(x[:, :c]))
         hidden_dim = self.w1_aug_t.shape[1]
+        step = chunk_rows(n, hidden_dim, self.chunk_elements)
         plain = (
             self.workspace is None
-            or n * hidden_dim < self.min_workspace_elements
+            or step * hidden_dim < self.min_workspace_elements
             or x.dtype != self.w1_aug_t.dtype
             or torch.is_autocast_enabled(x.device.type)
         )
@@ -169,12 +189,16 @@ class GemmFasterNetBlock(nn.Module):
             ones = rows.new_ones(n, 1)
             hidden = torch.mm(torch.cat([mixed, rows[:, c:], ones], dim=1), self.w1_aug_t.to(x.dtype))
             return from_rows(torch.addmm(rows, F.gelu(hidden), self.w2_t.to(x.dtype)), b, h, w)
-        inputs = self.workspace.get("inputs", n, d + 1, x)
-        torch.cat([mixed, rows[:, c:], self.workspace.ones(n, x)], dim=1, out=inputs)
-        hidden = self.workspace.get("hidden", n, hidden_dim, x)
-        torch.mm(inputs, self.w1_aug_t, out=hidden)
-        torch.ops.aten.gelu_(hidden)
-        return from_rows(torch.addmm(rows, hidden, self.w2_t), b, h, w)
+        out = torch.empty_like(rows)
+        for start in range(0, n, step):
+            stop = min(n, start + step)
+            inputs = self.workspace.get("inputs", stop - start, d + 1, x)
+            torch.cat([mixed[start:stop], rows[start:stop, c:], self.workspace.ones(stop - start, x)], 1, out=inputs)
+            hidden = self.workspace.get("hidden", stop - start, hidden_dim, x)
+            torch.mm(inputs, self.w1_aug_t, out=hidden)
+            torch.ops.aten.gelu_(hidden)
+            torch.addmm(rows[start:stop], hidden, self.w2_t, out=out[start:stop])
+        return from_rows(out, b, h, w)
 
 
 class OneDNNFasterNetBlock(nn.Module):
@@ -186,11 +210,13 @@ class OneDNNFasterNetBlock(nn.Module):
     bias or residual pass over memory. This is the block of the bfloat16 fast path (on two Sapphire Rapids
     cores the block ran in 0.5–0.8× the time of :class:`GemmFasterNetBlock` in bf16; in fp32 it was not
     faster). Where the fused primitives cannot run (no oneDNN, autocast, gradients, mismatched dtype) the same
-    function runs as plain ``F.linear`` calls. Input and output B×dim×H×W (output channels-last).
+    function runs as plain ``F.linear`` calls. The rows run in chunks of about ``chunk_elements`` hidden
+    activations (None: all at once). Input and output B×dim×H×W (output channels-last).
     """
 
-    def __init__(self, block: nn.Module) -> None:
+    def __init__(self, block: nn.Module, chunk_elements: int | None = HIDDEN_CHUNK_ELEMENTS) -> None:
         super().__init__()
+        self.chunk_elements = chunk_elements
         pconv_weight, w1, b1, w2, self.dim_conv = fasternet_weights(block)
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
         self.pconv.weight = nn.Parameter(pconv_weight, requires_grad=False)
@@ -203,13 +229,22 @@ class OneDNNFasterNetBlock(nn.Module):
         b, _, h, w = x.shape
         c = self.dim_conv
         rows = as_rows(x)
-        inputs = torch.cat([as_rows(self.pconv(x[:, :c])), rows[:, c:]], dim=1)
-        if self.fused and _onednn_ready(rows, self.w1):
-            hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
-            out = torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
-        else:
+        mixed = as_rows(self.pconv(x[:, :c]))
+        if not (self.fused and _onednn_ready(rows, self.w1)):
             w1, b1, w2 = (t.to(rows.dtype) for t in (self.w1, self.b1, self.w2))
-            out = rows + F.linear(F.gelu(F.linear(inputs, w1, b1)), w2)
+            inputs = torch.cat([mixed, rows[:, c:]], dim=1)
+            return from_rows(rows + F.linear(F.gelu(F.linear(inputs, w1, b1)), w2), b, h, w)
+        n = rows.shape[0]
+        step = chunk_rows(n, self.w1.shape[0], self.chunk_elements)
+        out = torch.empty_like(rows) if step < n else None
+        for start in range(0, n, step):
+            stop = min(n, start + step)
+            inputs = torch.cat([mixed[start:stop], rows[start:stop, c:]], dim=1)
+            hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
+            chunk = torch.ops.mkldnn._linear_pointwise.binary(hidden, rows[start:stop], self.w2, None, "add")
+            if out is None:
+                return from_rows(chunk, b, h, w)
+            out[start:stop] = chunk
         return from_rows(out, b, h, w)
 
 

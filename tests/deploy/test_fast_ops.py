@@ -31,10 +31,11 @@ CL = torch.channels_last
 @pytest.mark.parametrize("dim,ratio", [(48, 4.0), (40, 2.0), (96, 8.0)])
 @pytest.mark.parametrize("channels_last", [False, True])
 @pytest.mark.parametrize("workspace", [None, Workspace()], ids=["plain", "workspace"])
-def test_gemm_fasternet_block_matches_block(dim, ratio, channels_last, workspace, randomize_bn):
+@pytest.mark.parametrize("chunk", [None, 500], ids=["whole", "chunks"])
+def test_gemm_fasternet_block_matches_block(dim, ratio, channels_last, workspace, chunk, randomize_bn):
     torch.manual_seed(0)
     block = randomize_bn(FasterNetBlock(dim, ratio)).eval()
-    fast = GemmFasterNetBlock(block, workspace, min_workspace_elements=0)
+    fast = GemmFasterNetBlock(block, workspace, min_workspace_elements=0, chunk_elements=chunk)
     for shape in [(2, dim, 6, 10), (1, dim, 3, 4)]:  # the workspace is reused across sizes
         x = torch.randn(shape)
         expected = block(x)
@@ -42,6 +43,15 @@ def test_gemm_fasternet_block_matches_block(dim, ratio, channels_last, workspace
         with torch.inference_mode():
             out = fast(xin)
         torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_chunk_rows_splits_evenly():
+    from las2.deploy.blocks import chunk_rows
+
+    assert chunk_rows(100, 10, None) == 100 and chunk_rows(100, 10, 1000) == 100
+    assert chunk_rows(100, 10, 400) == 34  # three chunks: 34 + 34 + 32 rows
+    assert chunk_rows(29952, 192, 1 << 20) * 192 <= 1 << 20
+    assert chunk_rows(5, 10**6, 1) == 1
 
 
 def test_workspace_deepcopy_starts_empty():
@@ -84,12 +94,13 @@ def test_fast_instance_norm_bf16_one_image_close_to_fp32():
 
 @pytest.mark.parametrize("fused", [True, False], ids=["onednn", "plain"])
 @pytest.mark.parametrize("dim,ratio", [(48, 4.0), (40, 2.0)])
-def test_onednn_fasternet_block_matches_block(dim, ratio, fused, randomize_bn):
+@pytest.mark.parametrize("chunk", [None, 2000], ids=["whole", "chunks"])
+def test_onednn_fasternet_block_matches_block(dim, ratio, fused, chunk, randomize_bn):
     if fused and not onednn_fusion_available():
         pytest.skip("this torch build has no oneDNN inner product with fused epilogues")
     torch.manual_seed(0)
     block = randomize_bn(FasterNetBlock(dim, ratio)).eval()
-    fast = OneDNNFasterNetBlock(block)
+    fast = OneDNNFasterNetBlock(block, chunk_elements=chunk)
     fast.fused = fused
     x = torch.randn(2, dim, 6, 10)
     expected = block(x)
