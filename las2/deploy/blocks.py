@@ -90,7 +90,7 @@ def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor,
 
 # The FasterNet blocks compute their hidden activations in chunks of pixel rows of about this many elements
 # (2 MB in bf16, 4 MB in fp32) instead of all at once (up to 29952×192 at 384×1248): the peak memory of a block
-# drops by the rest of the hidden map, and the heap fragments less (LAS2-S bf16 peak RSS 172–180 → 152–159 MB),
+# drops by the rest of the hidden map, and the heap fragments less (LAS2-S bf16 peak RSS 165–180 → 141–161 MB),
 # at the same speed (each chunk is written and read back while it is in cache).
 HIDDEN_CHUNK_ELEMENTS = 1 << 20
 
@@ -148,9 +148,9 @@ class GemmFasterNetBlock(nn.Module):
     Built from a trained ``las2.models.layers.FasterNetBlock`` (``spatial_mixing.partial_conv3`` then
     ``mlp = [Conv1×1, BN, GELU, Conv1×1]``). The BatchNorm is folded into W1 and b1, and the bias rides in the
     first GEMM as an extra input column of ones (no separate broadcast pass); GELU runs in place; the
-    residual is the accumulator of the second GEMM. With a :class:`Workspace` the rows run in chunks of about
-    ``chunk_elements`` hidden activations (None: all at once), and each chunk's concatenated input and hidden
-    activations live in reused buffers when they have at least ``min_workspace_elements`` elements.
+    residual is the accumulator of the second GEMM. With a :class:`Workspace`, a block whose hidden map has at
+    least ``min_workspace_elements`` elements runs its rows in chunks of about ``chunk_elements`` hidden
+    activations (None: all at once), each chunk's concatenated input and hidden activations in reused buffers.
     Input and output B×dim×H×W (output channels-last). Exact up to float summation order (≈1e-6 relative).
     """
 
@@ -181,7 +181,7 @@ class GemmFasterNetBlock(nn.Module):
         step = chunk_rows(n, hidden_dim, self.chunk_elements)
         plain = (
             self.workspace is None
-            or step * hidden_dim < self.min_workspace_elements
+            or n * hidden_dim < self.min_workspace_elements
             or x.dtype != self.w1_aug_t.dtype
             or torch.is_autocast_enabled(x.device.type)
         )

@@ -83,7 +83,7 @@ class InferenceOptions:
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
     fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
-    onednn_fusion: bool = True  # bf16: oneDNN primitives with fused epilogues (FasterNet blocks, conv + activation)
+    onednn_fusion: bool = True  # bf16: oneDNN fused epilogues (FasterNet blocks, strip attention, conv + act)
 
     def describe(self) -> str:
         """Short text listing the enabled options (for benchmark tables)."""
@@ -285,8 +285,8 @@ workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse,
 of bf16 (dynamo cannot trace ``torch.ops.mkldnn._linear_pointwise``), and without LAS2-H's CPU components (their
 fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain blocks' elementwise
 work itself. LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, one window (``benchmarks/cpu_speed.py
---variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 141 ms, eager with the GEMM blocks
-147 ms, eager with the oneDNN fused blocks (the default) 130 ms."""
+--variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 131 ms, eager with the GEMM blocks
+133 ms, eager with the oneDNN fused blocks (the default) 129 ms; compiling does not pay in bf16."""
 
 
 def optimize_for_inference(

@@ -45,6 +45,19 @@ def test_gemm_fasternet_block_matches_block(dim, ratio, channels_last, workspace
         torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
 
 
+def test_gemm_block_runs_large_maps_in_workspace_chunks(randomize_bn):
+    torch.manual_seed(0)
+    block = randomize_bn(FasterNetBlock(16, 2.0)).eval()  # 32 hidden channels
+    workspace = Workspace()
+    fast = GemmFasterNetBlock(block, workspace, min_workspace_elements=1000, chunk_elements=320)
+    x = torch.randn(1, 16, 10, 20)  # 200 rows × 32 = 6400 hidden values: above the workspace minimum
+    with torch.inference_mode():
+        out = fast(x.contiguous(memory_format=CL))
+    torch.testing.assert_close(out, block(x), rtol=1e-5, atol=1e-5)
+    buffers = workspace._local.__dict__["buffers"]
+    assert buffers[("hidden", torch.float32, x.device)].numel() == 320  # ten rows per chunk, not 200
+
+
 def test_chunk_rows_splits_evenly():
     from las2.deploy.blocks import chunk_rows
 

@@ -1,8 +1,8 @@
 """The supported low-precision CPU path (``precision="bf16"``) and its fp32 fallback.
 
 Stated tolerances (docs/deployment.md §7), on the real Motorcycle pair (scikit-image) at 192×320 with the
-shipped LAS2-S weights against the fp32 reference model: mean |Δd| ≤ 0.05 px (measured 0.019), max ≤ 1 px
-(measured 0.20), mean |Δconfidence| ≤ 0.02 (measured 0.0014). Other models (reference random weights, no
+shipped LAS2-S weights against the fp32 reference model: mean |Δd| ≤ 0.05 px (measured 0.020), max ≤ 1 px
+(measured 0.19), mean |Δconfidence| ≤ 0.02 (measured 0.0013). Other models (reference random weights, no
 trained checkpoint ships): mean ≤ 0.1 px.
 """
 
