@@ -40,14 +40,15 @@ def from_rows(rows: Tensor, batch: int, height: int, width: int) -> Tensor:
     return rows.view(batch, height, width, rows.shape[1]).permute(0, 3, 1, 2)
 
 
+def fused_conv_available() -> bool:
+    """Whether this torch build has oneDNN's convolution with a fused pointwise activation."""
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+
+
 def onednn_fusion_available() -> bool:
     """Whether this torch build has oneDNN's inner product and convolution with fused epilogues (x86/ARM CPU
     builds with oneDNN)."""
-    return (
-        torch.backends.mkldnn.is_available()
-        and hasattr(torch.ops.mkldnn, "_linear_pointwise")
-        and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
-    )
+    return fused_conv_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
 def _onednn_ready(x: Tensor, weight: Tensor) -> bool:
@@ -236,16 +237,18 @@ class OneDNNFasterNetBlock(nn.Module):
             return from_rows(rows + F.linear(F.gelu(F.linear(inputs, w1, b1)), w2), b, h, w)
         n = rows.shape[0]
         step = chunk_rows(n, self.w1.shape[0], self.chunk_elements)
-        out = torch.empty_like(rows) if step < n else None
+        if step >= n:
+            return from_rows(self._fused_rows(mixed, rows), b, h, w)
+        out = torch.empty_like(rows)
         for start in range(0, n, step):
-            stop = min(n, start + step)
-            inputs = torch.cat([mixed[start:stop], rows[start:stop, c:]], dim=1)
-            hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
-            chunk = torch.ops.mkldnn._linear_pointwise.binary(hidden, rows[start:stop], self.w2, None, "add")
-            if out is None:
-                return from_rows(chunk, b, h, w)
-            out[start:stop] = chunk
+            out[start : start + step] = self._fused_rows(mixed[start : start + step], rows[start : start + step])
         return from_rows(out, b, h, w)
+
+    def _fused_rows(self, mixed: Tensor, rows: Tensor) -> Tensor:
+        """rows + W2 · GELU(W1 · [mixed | rows[:, c:]] + b1) for a block of pixel rows, in two fused primitives."""
+        inputs = torch.cat([mixed, rows[:, self.dim_conv :]], dim=1)
+        hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
+        return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
 
 
 class OneDNNStripAttention(nn.Module):
@@ -372,11 +375,6 @@ class ConvAct(nn.Module):
     def extra_repr(self) -> str:
         slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
         return f"{tuple(self.weight.shape)}, act={self.act}{slope}, fused={self.fused}"
-
-
-def fused_conv_available() -> bool:
-    """Whether this torch build has oneDNN's convolution with a fused pointwise activation."""
-    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
 
 
 class GemmConv1x1(nn.Module):

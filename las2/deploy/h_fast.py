@@ -11,7 +11,7 @@ convolution), which :class:`FusedUpdateBlock` runs through under autocast.
 :class:`FusedUpdateBlock`, a weight transform of :class:`las2.models.update.UpdateBlock`:
 
 - convolutions followed by ReLU / sigmoid / tanh run as one oneDNN primitive with the activation fused
-  (:class:`ConvAct`, ``torch.ops.mkldnn._convolution_pointwise``), where this torch build has it;
+  (:class:`las2.deploy.blocks.ConvAct`, ``torch.ops.mkldnn._convolution_pointwise``), where this torch build has it;
 - the two ConvGRUs read the same ``hx``: each GRU's z and r convolutions are one convolution with twice the
   output channels;
 - the context input ``inp`` is the same at every iteration: its part of the first GRU convolution is computed
