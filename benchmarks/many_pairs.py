@@ -58,7 +58,7 @@ def _steps(matcher, right_dir: Path, out: Path):
     from las2.outputs import write_outputs
 
     def read(left_path: Path):
-        left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_dir / left_path.name)
+        left_rgb, right_rgb = to_rgb(left_path, keep_uint8=True), to_rgb(right_dir / left_path.name, keep_uint8=True)
         check_pair(left_rgb, right_rgb)
         return left_rgb, right_rgb
 
@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         precision=args.precision,
         compile=args.compile,
     )
-    pair = (to_rgb(left), to_rgb(right))
+    pair = (to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True))
     started = rss_mb()
     result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right, pair)
     result.update(

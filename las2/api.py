@@ -128,6 +128,7 @@ class StereoMatcher:
             self.precision = "fp32"
         self.optimized = bool(optimize) and self.model is not None
         self._model_takes_iters = self.iters is not None and self.model is not None and is_iterative(self.model)
+        self._takes_uint8 = _takes_uint8(self.model)
 
     @property
     def max_disparity(self) -> float:
@@ -192,7 +193,7 @@ class StereoMatcher:
             return []
         pairs = []
         for left, right in zip(lefts, rights, strict=True):
-            left_rgb, right_rgb = to_rgb(left), to_rgb(right)
+            left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
             check_pair(left_rgb, right_rgb)
             pairs.append((left_rgb, right_rgb))
         if any(p[0].shape != pairs[0][0].shape for p in pairs):
@@ -212,8 +213,9 @@ class StereoMatcher:
     def _predict_tensors(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
         import torch
 
-        left = torch.from_numpy(np.stack([p[0] for p in pairs])).permute(0, 3, 1, 2).contiguous()
-        right = torch.from_numpy(np.stack([p[1] for p in pairs])).permute(0, 3, 1, 2).contiguous()
+        # uint8 views stay uint8 up to the network's normaliser (a quarter of the memory of float32 copies)
+        as_float = not self._takes_uint8
+        left, right = (_batch_tensor([p[i] for p in pairs], as_float) for i in (0, 1))
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
@@ -229,6 +231,29 @@ class StereoMatcher:
         return [
             StereoPrediction(disparity[i], None if confidence is None else confidence[i]) for i in range(len(pairs))
         ]
+
+
+def _batch_tensor(images: list[np.ndarray], as_float: bool) -> Any:
+    """H×W×3 RGB arrays of one size (uint8 or float32) → B×3×H×W tensor (float32 when ``as_float`` or when the
+    arrays are not all uint8)."""
+    import torch
+
+    batch = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)
+    return batch.float().contiguous() if as_float or batch.dtype != torch.uint8 else batch.contiguous()
+
+
+def _takes_uint8(model: Any) -> bool:
+    """Whether ``model`` (or the network inside an inference or compiled wrapper) normalises its input images
+    itself with :class:`las2.models.las2.ImageNormalizer`, and so takes uint8 images as they are."""
+    from las2.models.las2 import ImageNormalizer
+
+    for _ in range(3):  # CompiledModel → InferenceModel → network
+        if model is None:
+            return False
+        if isinstance(getattr(model, "normalize", None), ImageNormalizer):
+            return True
+        model = getattr(model, "model", None)
+    return False
 
 
 def _autocast(device: str, amp: str | None) -> Any:

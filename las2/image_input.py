@@ -79,34 +79,39 @@ def pil_to_uint8(image: Any) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.uint8)
 
 
-def load_image(path: str | Path) -> np.ndarray:
+def load_image(path: str | Path, keep_uint8: bool = False) -> np.ndarray:
     """Read an image file (see :func:`read_image`) or a ``.npy`` array as RGB float32 H×W×3 in 0..255.
 
     16-bit images give round(v / 257) (:func:`sixteen_to_eight_bit`), the pixels ``las2 eval`` reads from the
-    same file. Raises :class:`InputError` naming the file when it is missing, not an image, or truncated.
+    same file. With ``keep_uint8`` image files (and uint8/uint16 arrays) stay uint8 (see :func:`to_rgb`).
+    Raises :class:`InputError` naming the file when it is missing, not an image, or truncated.
     """
     path = Path(path)
     if path.suffix.lower() == ".npy" and path.is_file():
         try:
-            return array_to_rgb(np.load(path, allow_pickle=False))
+            return array_to_rgb(np.load(path, allow_pickle=False), keep_uint8)
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from exc
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read array {path}: {exc}") from exc
-    return read_image(path).astype(np.float32)
+    pixels = read_image(path)
+    return pixels if keep_uint8 else pixels.astype(np.float32)
 
 
-def pil_to_rgb(image: Any) -> np.ndarray:
-    """PIL image of any common mode → RGB float32 H×W×3 in 0..255 (the pixels of :func:`pil_to_uint8`)."""
-    return pil_to_uint8(image).astype(np.float32)
+def pil_to_rgb(image: Any, keep_uint8: bool = False) -> np.ndarray:
+    """PIL image of any common mode → RGB float32 H×W×3 in 0..255 (the pixels of :func:`pil_to_uint8`; uint8
+    with ``keep_uint8``)."""
+    pixels = pil_to_uint8(image)
+    return pixels if keep_uint8 else pixels.astype(np.float32)
 
 
-def array_to_rgb(array: np.ndarray) -> np.ndarray:
+def array_to_rgb(array: np.ndarray, keep_uint8: bool = False) -> np.ndarray:
     """numpy image → RGB float32 H×W×3 in 0..255.
 
     Accepts H×W (grayscale), H×W×1, H×W×3 (RGB) and H×W×4 (RGBA, alpha dropped); uint8 as is, uint16 by the
     16-bit rule (round(v / 257), :func:`sixteen_to_eight_bit`), floats taken as 0..255 (a warning is raised
-    when a float image looks like it is in 0..1).
+    when a float image looks like it is in 0..1). With ``keep_uint8`` uint8 and uint16 input gives uint8
+    (the same values); other dtypes still give float32.
     """
     a = np.asarray(array)
     if a.ndim == 2:
@@ -120,9 +125,10 @@ def array_to_rgb(array: np.ndarray) -> np.ndarray:
     if a.shape[2] == 1:
         a = np.repeat(a, 3, axis=2)
     if a.dtype == np.uint8:
-        out = a.astype(np.float32)
+        out = a if keep_uint8 else a.astype(np.float32)
     elif a.dtype == np.uint16:
-        out = sixteen_to_eight_bit(a).astype(np.float32)
+        out = sixteen_to_eight_bit(a)
+        out = out if keep_uint8 else out.astype(np.float32)
     elif np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
         out = a.astype(np.float32)
         finite = out[np.isfinite(out)]
@@ -133,8 +139,9 @@ def array_to_rgb(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def tensor_to_rgb(tensor: Any) -> np.ndarray:
-    """torch tensor C×H×W or 1×C×H×W (C = 1, 3 or 4; values 0..255) → RGB float32 H×W×3."""
+def tensor_to_rgb(tensor: Any, keep_uint8: bool = False) -> np.ndarray:
+    """torch tensor C×H×W or 1×C×H×W (C = 1, 3 or 4; values 0..255) → RGB float32 H×W×3 (a uint8 tensor
+    gives uint8 with ``keep_uint8``)."""
     t = tensor.detach().cpu()
     if t.dim() == 4:
         if t.shape[0] != 1:
@@ -144,11 +151,20 @@ def tensor_to_rgb(tensor: Any) -> np.ndarray:
         t = t[None]
     if t.dim() != 3 or t.shape[0] not in (1, 3, 4):
         raise InputError(f"unexpected tensor shape {tuple(tensor.shape)}: expected C×H×W with C in (1, 3, 4)")
+    import torch
+
+    if keep_uint8 and t.dtype == torch.uint8:
+        return array_to_rgb(t.permute(1, 2, 0).numpy(), keep_uint8=True)
     return array_to_rgb(t.permute(1, 2, 0).float().numpy())
 
 
-def to_rgb(image: Any) -> np.ndarray:
-    """Any supported image input → RGB float32 H×W×3 in 0..255, checked to be at least 32×32."""
+def to_rgb(image: Any, keep_uint8: bool = False) -> np.ndarray:
+    """Any supported image input → RGB float32 H×W×3 in 0..255, checked to be at least 32×32.
+
+    With ``keep_uint8`` the 8-bit sources — image files (16-bit ones through :func:`sixteen_to_eight_bit`),
+    PIL images, uint8/uint16 arrays and uint8 tensors — stay uint8 H×W×3: the same values in a quarter of the
+    memory (what :class:`las2.StereoMatcher` and ``las2 predict`` pass to the models). Float input stays float32.
+    """
     try:
         import torch
 
@@ -156,13 +172,13 @@ def to_rgb(image: Any) -> np.ndarray:
     except ImportError:  # pragma: no cover
         is_tensor = False
     if isinstance(image, (str, Path)):
-        rgb = load_image(image)
+        rgb = load_image(image, keep_uint8)
     elif is_tensor:
-        rgb = tensor_to_rgb(image)
+        rgb = tensor_to_rgb(image, keep_uint8)
     elif isinstance(image, np.ndarray):
-        rgb = array_to_rgb(image)
+        rgb = array_to_rgb(image, keep_uint8)
     elif hasattr(image, "mode") and hasattr(image, "size"):  # PIL image
-        rgb = pil_to_rgb(image)
+        rgb = pil_to_rgb(image, keep_uint8)
     else:
         raise InputError(f"unsupported image input of type {type(image).__name__}")
     h, w = rgb.shape[:2]

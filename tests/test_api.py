@@ -175,3 +175,31 @@ def test_optimized_matcher_matches_reference(pair) -> None:
     a, b = reference.predict(left, right), fast.predict(left, right)
     np.testing.assert_allclose(b.disparity, a.disparity, atol=1e-3)
     np.testing.assert_allclose(b.confidence, a.confidence, atol=1e-3)
+
+
+def test_uint8_views_reach_the_network_as_uint8(matcher, pair) -> None:
+    """8-bit views go to a LAS2 network as uint8 (a quarter of the memory of float32 copies) and give exactly
+    the disparity of the same pixels as float32; a network that does not normalise its input gets float32."""
+    left, right = pair
+    seen: list[torch.dtype] = []
+    normalizer = matcher.model.model.normalize  # the optimized copy's ImageNormalizer
+    handle = normalizer.register_forward_pre_hook(lambda module, args: seen.append(args[0].dtype))
+    try:
+        from_uint8 = matcher.predict(left, right)
+        from_float = matcher.predict(left.astype(np.float32), right.astype(np.float32))
+    finally:
+        handle.remove()
+    assert seen == [torch.uint8, torch.uint8, torch.float32, torch.float32]
+    np.testing.assert_array_equal(from_uint8.disparity, from_float.disparity)
+    np.testing.assert_array_equal(from_uint8.confidence, from_float.confidence)
+
+    class Plain(torch.nn.Module):  # convolves the raw input: needs float
+        def __init__(self) -> None:
+            super().__init__()
+            self.conv = torch.nn.Conv2d(3, 1, 1)
+
+        def forward(self, left, right, test_mode=True):
+            return self.conv(left)
+
+    plain = las2.StereoMatcher(Plain(), weights=None, optimize=False)
+    assert plain.predict(left, right).disparity.shape == left.shape[:2]

@@ -74,3 +74,28 @@ def test_one_reader_reports_bad_files_in_one_sentence(tmp_path):
         formats.read_image(tmp_path / "junk.png")
     with pytest.raises(InputError, match="no such file"):
         read_image(tmp_path / "missing.png")
+
+
+def test_keep_uint8_keeps_eight_bit_sources_and_their_values(tmp_path):
+    """``keep_uint8``: files, PIL images, uint8/uint16 arrays and uint8 tensors give uint8 with the pixels of
+    the float32 default; float input stays float32."""
+    from PIL import Image
+
+    rng = np.random.default_rng(5)
+    rgb = rng.integers(0, 256, (40, 48, 3), dtype=np.uint8)
+    Image.fromarray(rgb).save(tmp_path / "a.png")
+    sources = {
+        "file": tmp_path / "a.png",
+        "pil": Image.fromarray(rgb),
+        "uint8": rgb,
+        "uint16": rgb.astype(np.uint16) * 257,
+        "tensor": torch.from_numpy(rgb).permute(2, 0, 1),
+        "grey": rgb[..., 0],
+    }
+    for name, source in sources.items():
+        compact, default = to_rgb(source, keep_uint8=True), to_rgb(source)
+        assert compact.dtype == np.uint8 and default.dtype == np.float32, name
+        assert compact.shape == default.shape == (40, 48, 3), name
+        np.testing.assert_array_equal(compact.astype(np.float32), default, err_msg=name)
+    assert to_rgb(rgb.astype(np.float32), keep_uint8=True).dtype == np.float32
+    assert to_rgb(torch.from_numpy(rgb).permute(2, 0, 1).float(), keep_uint8=True).dtype == np.float32

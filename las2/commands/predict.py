@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         if rig is not None:
             left_rgb, right_rgb = rig.load(left_path, right_path, name)
         else:
-            left_rgb, right_rgb = to_rgb(left_path), to_rgb(right_path)
+            left_rgb, right_rgb = to_rgb(left_path, keep_uint8=True), to_rgb(right_path, keep_uint8=True)
             check_pair(left_rgb, right_rgb)
         if intrinsics is not None:
             intrinsics.check_image_size(*left_rgb.shape[:2], source=args.calib or "the camera options")

@@ -201,9 +201,9 @@ class InferenceModel(nn.Module):
     ``forward(left, right, test_mode=True, **kw)`` → ``model(left, right, test_mode=True, **kw)`` and
     ``infer(left, right, **kw)`` → ``model.infer(left, right, **kw)``, under ``torch.no_grad``: the wrapped
     model's own forward, with the components :func:`optimize_for_inference` swapped in. Inputs: B×3×H×W RGB
-    0..255 float (for LAS2, H and W multiples of 32). A model with ``use_inference_components`` takes these
-    inputs as they are (its components cast and lay out the image); for the others the inputs are cast to the
-    compute dtype and memory format first.
+    0..255, float (LAS2 also takes uint8; for LAS2 H and W multiples of 32). A model with
+    ``use_inference_components`` takes these inputs as they are (its components cast and lay out the image);
+    for the others the inputs are cast to the compute dtype and memory format first.
     """
 
     def __init__(self, model: nn.Module, options: InferenceOptions, counts: dict[str, int]) -> None:

@@ -436,7 +436,7 @@ class OnnxMatcher:
         from las2.scaling import resolve_scale, run_scaled
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)
-        left_rgb, right_rgb = to_rgb(left), to_rgb(right)
+        left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
         check_pair(left_rgb, right_rgb)
         if factor != 1.0:
             return run_scaled(lambda pairs: [self._predict_rgb(*pairs[0])], [(left_rgb, right_rgb)], factor)[0]

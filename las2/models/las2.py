@@ -50,14 +50,16 @@ def normalize_image(image: Tensor, mean: Tensor, std: Tensor, dtype: torch.dtype
     The fused form of :class:`ImageNormalizer` (equal to float rounding).
 
     Args:
-        image: B×3×H×W RGB in 0..255.
+        image: B×3×H×W RGB in 0..255 (float, or uint8: normalised in place in its float32 copy).
         mean, std: 1×3×1×1 per-channel ImageNet statistics (of 0..1 images).
     Returns:
         B×3×H×W normalised image.
     """
     scale = 1.0 / (255.0 * std.float())
     shift = -mean.float() / std.float()
-    out = torch.addcmul(shift, image.float(), scale)
+    pixels = image.float()
+    # (addcmul reading uint8 directly converts element by element: 2-3× slower than the float copy)
+    out = torch.addcmul(shift, pixels, scale, out=pixels if pixels is not image else None)
     if channels_last:
         return out.to(dtype, memory_format=torch.channels_last)
     return out.to(dtype)
@@ -67,7 +69,8 @@ class ImageNormalizer(nn.Module):
     """x_n = (x / 255 − mean) / std per channel, for B×3×H×W RGB in 0..255 (buffers are not in the state dict).
 
     The normalisation component. By default it is the reference: the formula above, contiguous, in the input's
-    dtype. Inference copies set ``fused`` (one :func:`normalize_image` pass from float32 input),
+    dtype (float32 for uint8 input). Inference copies set ``fused`` (one :func:`normalize_image` pass from
+    float32 or uint8 input),
     ``output_dtype`` (the network's compute dtype, e.g. bfloat16; None: keep the dtype) and ``channels_last``
     (the output's memory format) so that the image reaches the first convolution in the form it runs in.
     """
@@ -131,7 +134,7 @@ class _Pass(NamedTuple):
 class LAS2(nn.Module):
     """A feed-forward LAS2 model (S, M or L).
 
-    Inputs to :meth:`forward`: ``left``, ``right`` B×3×H×W RGB in 0..255 (float; H, W multiples of 32).
+    Inputs to :meth:`forward`: ``left``, ``right`` B×3×H×W RGB in 0..255 (float or uint8; H, W multiples of 32).
     Outputs (disparities in full-resolution pixels, left view, left pixel x matches right x − d):
 
     - ``test_mode=True``: B×1×H×W context-upsampled disparity.

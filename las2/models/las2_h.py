@@ -114,7 +114,7 @@ class _Pass:
 class LAS2H(nn.Module):
     """LAS2-H, the iterative variant.
 
-    Inputs to :meth:`forward`: ``left``, ``right`` B×3×H×W RGB in 0..255 (float; H, W multiples of 32).
+    Inputs to :meth:`forward`: ``left``, ``right`` B×3×H×W RGB in 0..255 (float or uint8; H, W multiples of 32).
     Outputs (disparities in full-resolution pixels, left view):
 
     - ``test_mode=True``: B×1×H×W upsampled disparity after the last iteration (only that one is upsampled).

@@ -259,3 +259,23 @@ def test_training_updates_batchnorm_statistics_left_view_first() -> None:
     assert stats
     for key, value in stats:
         assert torch.equal(value, manual.fnet.state_dict()[key]), key
+
+
+@pytest.mark.parametrize(
+    "dtype, channels_last", [(torch.float32, False), (torch.float32, True), (torch.bfloat16, True)]
+)
+def test_normalizer_takes_uint8_images(dtype, channels_last):
+    """uint8 and float32 images of the same pixels normalise to the same tensor, in the reference and in the
+    fused component (which normalises the uint8 image's float32 copy in place)."""
+    from las2.models.las2 import ImageNormalizer
+
+    image = torch.randint(0, 256, (2, 3, 8, 12), dtype=torch.uint8)
+    reference = ImageNormalizer()
+    expected = reference(image.float())
+    torch.testing.assert_close(reference(image), expected, rtol=0, atol=0)
+    fused = ImageNormalizer()
+    fused.fused, fused.output_dtype, fused.channels_last = True, dtype, channels_last
+    out = fused(image)
+    assert out.dtype == dtype and out.is_contiguous(memory_format=CL if channels_last else torch.contiguous_format)
+    assert torch.equal(out, fused(image.float()))
+    torch.testing.assert_close(out.float(), expected, rtol=1e-2 if dtype == torch.bfloat16 else 1e-6, atol=1e-2)
