@@ -12,7 +12,7 @@ row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, with
 - :class:`OneDNNStripAttention`: the aggregation's strip attention with its three branch sums and its gate
   fused into oneDNN primitives (the bfloat16 fast path).
 - :class:`ConvAct`: a convolution with its activation (ReLU, leaky ReLU, sigmoid, tanh) fused into one
-  oneDNN primitive.
+  oneDNN primitive; :class:`ConvTransposeAct` the same for a transposed convolution.
 - :class:`GemmConv1x1`: any other 1×1 convolution as one GEMM.
 - :class:`ReplicatePadConv`: a replicate-padded convolution as pad + convolution, both channels-last.
 - :class:`FastInstanceNorm`: instance normalisation of channels-last maps (batch statistics for one image,
@@ -289,13 +289,14 @@ class OneDNNStripAttention(nn.Module):
 
     def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
         a = self.conv0(guide)
-        strips = [conv(a) for conv in self.horizontal]
+        # each horizontal strip is computed just before its vertical convolution: one strip map alive at a time
+        horizontal = self.horizontal
         if self.fused and _onednn_ready(a, self.gate_weight):
             binary = torch.ops.mkldnn._convolution_pointwise.binary
-            total = binary(strips[0], a, *self._vertical(0), "add", None, None, [], "")
+            total = binary(horizontal[0](a), a, *self._vertical(0), "add", None, None, [], "")
             for index in (1, 2):
                 torch.ops.mkldnn._convolution_pointwise_.binary(
-                    total, strips[index], *self._vertical(index), "add", None, None, [], ""
+                    total, horizontal[index](a), *self._vertical(index), "add", None, None, [], ""
                 )
             b, _, h, w = total.shape
             rows = torch.ops.mkldnn._linear_pointwise.binary(
@@ -303,9 +304,10 @@ class OneDNNStripAttention(nn.Module):
             )
             return from_rows(rows, b, h, w)
         total = a
-        for index, strip in enumerate(strips):
+        for index, conv in enumerate(horizontal):
             weight, bias, padding, stride, dilation, groups = self._vertical(index)
-            total = total + F.conv2d(strip, weight.to(a.dtype), bias.to(a.dtype), stride, padding, dilation, groups)
+            vertical = F.conv2d(conv(a), weight.to(a.dtype), bias.to(a.dtype), stride, padding, dilation, groups)
+            total = total + vertical
         b, _, h, w = total.shape
         gate = F.linear(as_rows(total), self.gate_weight.to(a.dtype), self.gate_bias.to(a.dtype))
         return from_rows(gate * as_rows(cost), b, h, w)
@@ -370,6 +372,52 @@ class ConvAct(nn.Module):
         y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
         if add is not None:
             y = y + add
+        return _ACTIVATIONS[self.act](y, *self.scalars)
+
+    def extra_repr(self) -> str:
+        slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
+        return f"{tuple(self.weight.shape)}, act={self.act}{slope}, fused={self.fused}"
+
+
+class ConvTransposeAct(nn.Module):
+    """act(conv_transpose(x)) for a trained ``nn.ConvTranspose2d`` (zero padding), ``act`` one of
+    :data:`ACTIVATIONS` (``"none"``: the bare transposed convolution).
+
+    On the CPU, outside autocast and for float32/bfloat16 input, this is one oneDNN deconvolution primitive with
+    the activation in its epilogue; otherwise ``F.conv_transpose2d`` then the activation. The weight stays in
+    ``nn.ConvTranspose2d``'s plain C_in×C_out/g×k×k layout. Input/output B×C×H×W (channels-last preferred).
+    In bf16 at the LAS2-S sizes on two Sapphire Rapids cores the fused primitive took 0.6–1.0× the time of
+    ``F.conv_transpose2d`` followed by the in-place activation.
+    """
+
+    def __init__(self, conv: nn.ConvTranspose2d, act: str = "none", negative_slope: float = 0.01) -> None:
+        super().__init__()
+        if act not in _ACTIVATIONS:
+            raise ValueError(f"act must be one of {list(ACTIVATIONS)}, got {act!r}")
+        if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+            raise ValueError("ConvTransposeAct needs a zero-padded ConvTranspose2d with numeric padding")
+        self.act = act
+        self.scalars = [float(negative_slope)] if act == "leaky_relu" else []
+        self.register_buffer("weight", conv.weight.detach().clone().contiguous())  # C_in × C_out/g × k × k
+        self.register_buffer("bias", None if conv.bias is None else conv.bias.detach().clone())
+        self.padding = list(conv.padding)
+        self.output_padding = list(conv.output_padding)
+        self.stride = list(conv.stride)
+        self.dilation = list(conv.dilation)
+        self.groups = int(conv.groups)
+        self.fused = fused_conv_available() and hasattr(torch.ops.mkldnn, "_convolution_transpose_pointwise")
+
+    def forward(self, x: Tensor) -> Tensor:
+        weight = self.weight.to(x.dtype)
+        bias = None if self.bias is None else self.bias.to(x.dtype)
+        if self.fused and _onednn_ready(x, weight):
+            return torch.ops.mkldnn._convolution_transpose_pointwise(
+                x, weight, bias, self.padding, self.output_padding, self.stride, self.dilation, self.groups,
+                self.act, self.scalars, "",
+            )  # fmt: skip
+        y = F.conv_transpose2d(
+            x, weight, bias, self.stride, self.padding, self.output_padding, self.groups, self.dilation
+        )
         return _ACTIVATIONS[self.act](y, *self.scalars)
 
     def extra_repr(self) -> str:

@@ -17,8 +17,10 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
 - ``onednn_fusion`` (with ``precision="bf16"``, where torch has oneDNN): the FasterNet blocks become
   :class:`las2.deploy.blocks.OneDNNFasterNetBlock` instead (two oneDNN inner products with bias, GELU and
   residual fused), the aggregation's strip attentions :class:`las2.deploy.blocks.OneDNNStripAttention`
-  (branch sums and gate inside the convolutions), and convolutions followed by ReLU / leaky ReLU become
-  :class:`las2.deploy.blocks.ConvAct` (the activation fused into the convolution);
+  (branch sums and gate inside the convolutions), convolutions followed by ReLU / leaky ReLU become
+  :class:`las2.deploy.blocks.ConvAct` (the activation fused into the convolution) and transposed
+  convolutions :class:`las2.deploy.blocks.ConvTransposeAct` (one oneDNN deconvolution, with the activation
+  that follows it fused);
 - ``fold_bn``: every remaining BatchNorm is folded into the convolution before it;
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
@@ -54,6 +56,7 @@ from torch import Tensor, nn
 
 from las2.deploy.blocks import (
     ConvAct,
+    ConvTransposeAct,
     FastInstanceNorm,
     GemmConv1x1,
     GemmFasterNetBlock,
@@ -159,6 +162,42 @@ def fuse_conv_activations(model: nn.Module) -> int:
             module._modules[names[after]] = nn.Identity()
             fused += 1
     return fused
+
+
+def _is_zero_padded(conv: nn.Module) -> bool:
+    return conv.padding_mode == "zeros" and not isinstance(conv.padding, str)
+
+
+def fuse_transposed_convs(model: nn.Module) -> int:
+    """Every zero-padded ``nn.ConvTranspose2d`` of ``model`` becomes a :class:`ConvTransposeAct`: in an
+    ``nn.Sequential`` with the ReLU or leaky ReLU that follows it (after any ``nn.Identity``, such as a folded
+    BatchNorm; that activation becomes ``nn.Identity``), elsewhere alone (``act="none"``). In place; returns
+    the number replaced. Same function."""
+    fused = 0
+    for module in list(model.modules()):
+        if not isinstance(module, nn.Sequential):
+            continue
+        names = list(module._modules)
+        for index, name in enumerate(names):
+            conv = module._modules[name]
+            if type(conv) is not nn.ConvTranspose2d or not _is_zero_padded(conv):
+                continue
+            after = index + 1
+            while after < len(names) and isinstance(module._modules[names[after]], nn.Identity):
+                after += 1
+            act = module._modules[names[after]] if after < len(names) else None
+            fused += 1
+            if isinstance(act, nn.LeakyReLU):
+                module._modules[name] = ConvTransposeAct(conv, "leaky_relu", negative_slope=act.negative_slope)
+            elif isinstance(act, nn.ReLU):
+                module._modules[name] = ConvTransposeAct(conv, "relu")
+            else:
+                module._modules[name] = ConvTransposeAct(conv)
+                continue
+            module._modules[names[after]] = nn.Identity()
+    return fused + _replace_modules(
+        model, lambda m: type(m) is nn.ConvTranspose2d and _is_zero_padded(m), ConvTransposeAct
+    )
 
 
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
@@ -334,8 +373,9 @@ def optimize_for_inference(
         )
     # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
     # layout and dtype changes (the fused convolutions keep their weights in the plain layout, measured faster).
-    counts["conv_activations"] = counts["strip_attentions"] = 0
+    counts["conv_activations"] = counts["strip_attentions"] = counts["transposed_convs"] = 0
     if _uses_onednn_fusion(options):
         counts["conv_activations"] = fuse_conv_activations(work)
+        counts["transposed_convs"] = fuse_transposed_convs(work)
         counts["strip_attentions"] = _replace_modules(work, _is_strip_attention, OneDNNStripAttention)
     return InferenceModel(work, options, counts).eval()

@@ -9,10 +9,12 @@ import copy
 
 import pytest
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from las2.deploy.blocks import (
     ConvAct,
+    ConvTransposeAct,
     FastInstanceNorm,
     GemmConv1x1,
     GemmFasterNetBlock,
@@ -22,7 +24,12 @@ from las2.deploy.blocks import (
     fused_conv_available,
     onednn_fusion_available,
 )
-from las2.deploy.inference import InferenceOptions, fuse_conv_activations, optimize_for_inference
+from las2.deploy.inference import (
+    InferenceOptions,
+    fuse_conv_activations,
+    fuse_transposed_convs,
+    optimize_for_inference,
+)
 from las2.models.layers import FasterNetBlock, instance_norm
 
 CL = torch.channels_last
@@ -203,6 +210,55 @@ def test_fuse_conv_activations_keeps_the_function():
     assert model[0][0].act == "leaky_relu" and model[0][0].scalars == [0.2]
 
 
+@pytest.mark.parametrize("act", ["relu", "leaky_relu", "none"])
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("geometry", [(4, 2, 1, 0), (3, 2, 1, 1)])  # kernel, stride, padding, output padding
+def test_conv_transpose_act_matches_conv_transpose_then_activation(act, fused, geometry):
+    if fused and not fused_conv_available():
+        pytest.skip("this torch build has no oneDNN fused convolution")
+    kernel, stride, padding, output_padding = geometry
+    torch.manual_seed(0)
+    conv = nn.ConvTranspose2d(12, 8, kernel, stride, padding, output_padding=output_padding)
+    module = ConvTransposeAct(conv, act, negative_slope=0.2)
+    module.fused = fused
+    ref_fn = {"relu": torch.relu, "leaky_relu": lambda t: F.leaky_relu(t, 0.2), "none": lambda t: t}[act]
+    x = torch.randn(2, 12, 9, 14).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        expected = ref_fn(conv(x))
+        torch.testing.assert_close(module(x), expected, atol=1e-5, rtol=1e-5)
+        low = module(x.bfloat16())
+    assert low.dtype == torch.bfloat16 and low.shape == expected.shape
+    torch.testing.assert_close(low.float(), expected, atol=0.05, rtol=0.02)
+    torch.testing.assert_close(module(x), expected, atol=1e-5, rtol=1e-5)  # with gradients: the plain path
+    with pytest.raises(ValueError):
+        ConvTransposeAct(conv, "gelu")
+
+
+def test_fuse_transposed_convs_keeps_the_function():
+    torch.manual_seed(0)
+
+    class Head(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.up = nn.Sequential(nn.ConvTranspose2d(3, 8, 4, 2, 1), nn.Identity(), nn.LeakyReLU(0.2))
+            self.mid = nn.Sequential(nn.ConvTranspose2d(8, 8, 3, 2, 1, output_padding=1), nn.BatchNorm2d(8))
+            self.last = nn.ConvTranspose2d(8, 4, 4, 2, 1)  # outside a Sequential: alone
+
+        def forward(self, x):
+            return self.last(torch.relu(self.mid(self.up(x))))
+
+    model = Head().eval()
+    x = torch.randn(1, 3, 5, 7)
+    with torch.no_grad():
+        expected = model(x)
+        assert fuse_transposed_convs(model) == 3
+        torch.testing.assert_close(model(x), expected, atol=1e-5, rtol=1e-5)
+    assert [type(m).__name__ for m in model.up] == ["ConvTransposeAct", "Identity", "Identity"]
+    assert model.up[0].act == "leaky_relu" and model.up[0].scalars == [0.2]
+    assert model.mid[0].act == "none" and isinstance(model.mid[1], nn.BatchNorm2d)
+    assert isinstance(model.last, ConvTransposeAct) and model.last.act == "none"
+
+
 @pytest.mark.parametrize("precision,onednn", [("bf16", True), ("bf16", False), ("fp32", True)])
 def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
     if not onednn_fusion_available():
@@ -214,4 +270,6 @@ def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
     assert fast.counts["onednn_blocks"] == (len(blocks) if fused else 0)
     assert (fast.counts["conv_activations"] > 0) == fused
     assert fast.counts["strip_attentions"] == (3 if fused else 0)
+    assert fast.counts["transposed_convs"] == (7 if fused else 0)
     assert any(isinstance(m, ConvAct) for m in fast.modules()) == fused
+    assert any(isinstance(m, nn.ConvTranspose2d) for m in fast.modules()) != fused
