@@ -22,6 +22,8 @@ row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, with
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
+from functools import partial
 
 import torch
 import torch.nn.functional as F
@@ -70,6 +72,53 @@ def chunk_rows(rows: int, hidden: int, chunk_elements: int | None) -> int:
         return max(1, rows)
     chunks = -(-rows * hidden // chunk_elements)
     return -(-rows // chunks)  # chunks of equal size (the last one at most ``chunks`` rows shorter)
+
+
+def _pack_linear(weight: Tensor, input_size: list[int]) -> Tensor:
+    return torch.ops.mkldnn._reorder_linear_weight(weight, input_size[0])
+
+
+def _pack_conv(weight: Tensor, input_size: list[int], geometry: tuple) -> Tensor:
+    padding, stride, dilation, groups = geometry
+    return torch.ops.mkldnn._reorder_convolution_weight(weight, padding, stride, dilation, groups, input_size)
+
+
+def _pack_conv_transpose(weight: Tensor, input_size: list[int], geometry: tuple) -> Tensor:
+    padding, output_padding, stride, dilation, groups = geometry
+    return torch.ops.mkldnn._reorder_convolution_transpose_weight(
+        weight, padding, output_padding, stride, dilation, groups, input_size
+    )
+
+
+class PackedWeight:
+    """oneDNN's blocked copy of one weight for a fused primitive, made on the first call and then reused.
+
+    Given a weight in its plain layout, a oneDNN convolution or inner product reorders it into its blocked
+    layout on every call; with the blocked copy it does not (outputs are bit-identical). On two Sapphire Rapids
+    cores in bf16 that saved 30–70 µs per 3×3 convolution, 5–10 µs per inner product and 0.4–0.5 ms per
+    320→160 transposed convolution of LAS2-S. The copy is made for the first input's size (any other size
+    still runs: oneDNN then reorders as before) and remade when the weight changes (another tensor, dtype or
+    in-place version). Not copied by ``copy.deepcopy`` (a copy packs its own weight on first use).
+    """
+
+    def __init__(self, pack: Callable[[Tensor, list[int]], Tensor]) -> None:
+        self.pack = pack
+        self._cache: tuple[Tensor, int | None, Tensor] | None = None  # (weight, its version, blocked copy)
+
+    def get(self, weight: Tensor, input_size: list[int] | torch.Size) -> Tensor:
+        """The blocked copy of ``weight`` (packed for ``input_size`` on first use)."""
+        version = None if weight.is_inference() else weight._version  # inference tensors have no version
+        cached = self._cache
+        if cached is None or cached[0] is not weight or cached[1] != version:
+            cached = (weight, version, self.pack(weight, list(input_size)))
+            self._cache = cached
+        return cached[2]
+
+    def __deepcopy__(self, memo: dict) -> PackedWeight:
+        return PackedWeight(self.pack)
+
+    def __getstate__(self) -> dict:
+        return {"pack": self.pack, "_cache": None}
 
 
 def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor, int]:
@@ -225,6 +274,7 @@ class OneDNNFasterNetBlock(nn.Module):
         self.register_buffer("b1", b1)  # hidden
         self.register_buffer("w2", w2)  # dim × hidden
         self.fused = onednn_fusion_available()
+        self.w1_packed, self.w2_packed = PackedWeight(_pack_linear), PackedWeight(_pack_linear)
 
     def forward(self, x: Tensor) -> Tensor:
         b, _, h, w = x.shape
@@ -247,8 +297,9 @@ class OneDNNFasterNetBlock(nn.Module):
     def _fused_rows(self, mixed: Tensor, rows: Tensor) -> Tensor:
         """rows + W2 · GELU(W1 · [mixed | rows[:, c:]] + b1) for a block of pixel rows, in two fused primitives."""
         inputs = torch.cat([mixed, rows[:, self.dim_conv :]], dim=1)
-        hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
-        return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
+        w1, w2 = self.w1_packed.get(self.w1, inputs.shape), self.w2_packed.get(self.w2, inputs.shape)
+        hidden = torch.ops.mkldnn._linear_pointwise(inputs, w1, self.b1, "gelu", [], "none")
+        return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, w2, None, "add")
 
 
 class OneDNNStripAttention(nn.Module):
@@ -281,9 +332,18 @@ class OneDNNStripAttention(nn.Module):
         self.register_buffer("gate_weight", weight.contiguous())  # C_out × C_in
         self.register_buffer("gate_bias", bias.detach().clone())
         self.fused = onednn_fusion_available()
+        self.vertical_packed = [
+            PackedWeight(partial(_pack_conv, geometry=(padding, [1, 1], [1, 1], self.groups)))
+            for padding in self.vertical_padding
+        ]
+        self.gate_packed = PackedWeight(_pack_linear)
 
-    def _vertical(self, index: int) -> tuple[Tensor, Tensor, list[int], list[int], list[int], int]:
+    def _vertical(self, index: int, packed_for: torch.Size | None = None) -> tuple:
+        """(weight, bias, padding, stride, dilation, groups) of vertical strip ``index``; the weight blocked for
+        oneDNN when ``packed_for`` (the input size) is given."""
         weight = getattr(self, f"vertical{index}_weight")
+        if packed_for is not None:
+            weight = self.vertical_packed[index].get(weight, packed_for)
         bias = getattr(self, f"vertical{index}_bias")
         return weight, bias, self.vertical_padding[index], [1, 1], [1, 1], self.groups
 
@@ -293,15 +353,15 @@ class OneDNNStripAttention(nn.Module):
         horizontal = self.horizontal
         if self.fused and _onednn_ready(a, self.gate_weight):
             binary = torch.ops.mkldnn._convolution_pointwise.binary
-            total = binary(horizontal[0](a), a, *self._vertical(0), "add", None, None, [], "")
+            total = binary(horizontal[0](a), a, *self._vertical(0, a.shape), "add", None, None, [], "")
             for index in (1, 2):
                 torch.ops.mkldnn._convolution_pointwise_.binary(
-                    total, horizontal[index](a), *self._vertical(index), "add", None, None, [], ""
+                    total, horizontal[index](a), *self._vertical(index, a.shape), "add", None, None, [], ""
                 )
             b, _, h, w = total.shape
-            rows = torch.ops.mkldnn._linear_pointwise.binary(
-                as_rows(total), as_rows(cost), self.gate_weight, self.gate_bias, "mul"
-            )
+            total_rows = as_rows(total)
+            gate = self.gate_packed.get(self.gate_weight, total_rows.shape)
+            rows = torch.ops.mkldnn._linear_pointwise.binary(total_rows, as_rows(cost), gate, self.gate_bias, "mul")
             return from_rows(rows, b, h, w)
         total = a
         for index, conv in enumerate(horizontal):
@@ -358,17 +418,21 @@ class ConvAct(nn.Module):
         self.dilation = list(conv.dilation)
         self.groups = int(conv.groups)
         self.fused = fused_conv_available()
+        geometry = (self.padding, self.stride, self.dilation, self.groups)
+        self.packed = PackedWeight(partial(_pack_conv, geometry=geometry))
 
     def forward(self, x: Tensor, add: Tensor | None = None) -> Tensor:
         """act(conv(x) + add); ``add`` (optional) has the output's shape."""
         weight = self.weight.to(x.dtype)
         bias = None if self.bias is None else self.bias.to(x.dtype)
-        if self.fused and _onednn_ready(x, weight):
-            args = (weight, bias, self.padding, self.stride, self.dilation, self.groups)
+        if self.fused and _onednn_ready(x, weight) and (add is None or self.act == "relu"):
+            # the blocked copy is kept where there is no per-call cast
+            packed = self.packed.get(weight, x.shape) if weight is self.weight else weight
+            args = (packed, bias, self.padding, self.stride, self.dilation, self.groups)
             if add is None:
                 return torch.ops.mkldnn._convolution_pointwise(x, *args, self.act, self.scalars, "")
-            if self.act == "relu":  # oneDNN fuses add then ReLU (other activations after an add are not fused)
-                return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
+            # oneDNN fuses add then ReLU (other activations after an add are not fused)
+            return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
         y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
         if add is not None:
             y = y + add
@@ -406,13 +470,17 @@ class ConvTransposeAct(nn.Module):
         self.dilation = list(conv.dilation)
         self.groups = int(conv.groups)
         self.fused = fused_conv_available() and hasattr(torch.ops.mkldnn, "_convolution_transpose_pointwise")
+        geometry = (self.padding, self.output_padding, self.stride, self.dilation, self.groups)
+        self.packed = PackedWeight(partial(_pack_conv_transpose, geometry=geometry))
 
     def forward(self, x: Tensor) -> Tensor:
         weight = self.weight.to(x.dtype)
         bias = None if self.bias is None else self.bias.to(x.dtype)
         if self.fused and _onednn_ready(x, weight):
+            # the blocked copy is kept where there is no per-call cast
+            packed = self.packed.get(weight, x.shape) if weight is self.weight else weight
             return torch.ops.mkldnn._convolution_transpose_pointwise(
-                x, weight, bias, self.padding, self.output_padding, self.stride, self.dilation, self.groups,
+                x, packed, bias, self.padding, self.output_padding, self.stride, self.dilation, self.groups,
                 self.act, self.scalars, "",
             )  # fmt: skip
         y = F.conv_transpose2d(

@@ -20,7 +20,8 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
   (branch sums and gate inside the convolutions), convolutions followed by ReLU / leaky ReLU become
   :class:`las2.deploy.blocks.ConvAct` (the activation fused into the convolution) and transposed
   convolutions :class:`las2.deploy.blocks.ConvTransposeAct` (one oneDNN deconvolution, with the activation
-  that follows it fused);
+  that follows it fused); all these primitives, and the remaining convolutions (as ``ConvAct`` without
+  activation), keep their weights in oneDNN's blocked layout (:class:`las2.deploy.blocks.PackedWeight`);
 - ``fold_bn``: every remaining BatchNorm is folded into the convolution before it;
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
@@ -200,6 +201,13 @@ def fuse_transposed_convs(model: nn.Module) -> int:
     )
 
 
+def pack_convolutions(model: nn.Module) -> int:
+    """Every remaining zero-padded ``nn.Conv2d`` of ``model`` becomes a :class:`ConvAct` without activation,
+    whose weight is blocked for oneDNN once instead of on every call (:class:`las2.deploy.blocks.PackedWeight`).
+    In place; returns the number replaced. Same function."""
+    return _replace_modules(model, lambda m: type(m) is nn.Conv2d and _is_zero_padded(m), ConvAct)
+
+
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
     counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
@@ -374,8 +382,10 @@ def optimize_for_inference(
     # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
     # layout and dtype changes (the fused convolutions keep their weights in the plain layout, measured faster).
     counts["conv_activations"] = counts["strip_attentions"] = counts["transposed_convs"] = 0
+    counts["packed_convs"] = 0
     if _uses_onednn_fusion(options):
         counts["conv_activations"] = fuse_conv_activations(work)
         counts["transposed_convs"] = fuse_transposed_convs(work)
         counts["strip_attentions"] = _replace_modules(work, _is_strip_attention, OneDNNStripAttention)
+        counts["packed_convs"] = pack_convolutions(work)  # after the blocks and attentions that hold convolutions
     return InferenceModel(work, options, counts).eval()

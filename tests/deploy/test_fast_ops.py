@@ -210,6 +210,30 @@ def test_fuse_conv_activations_keeps_the_function():
     assert model[0][0].act == "leaky_relu" and model[0][0].scalars == [0.2]
 
 
+def test_packed_weights_follow_the_weight_and_are_not_deep_copied():
+    """The blocked weight copy gives the plain weight's outputs, is remade when the weight changes in place
+    (load_state_dict) and is not shared by a deep copy."""
+    if not fused_conv_available():
+        pytest.skip("this torch build has no oneDNN fused convolution")
+    torch.manual_seed(0)
+    conv = nn.Conv2d(8, 8, 3, 1, 1)
+    module = ConvAct(conv, "relu")
+    x = torch.randn(1, 8, 9, 14).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        torch.testing.assert_close(module(x), torch.relu(conv(x)), atol=1e-5, rtol=1e-5)
+        first = module.packed.get(module.weight, x.shape)
+        assert first is module.packed.get(module.weight, x.shape)  # kept between calls
+        twin = copy.deepcopy(module)
+        assert twin.packed._cache is None
+        other = nn.Conv2d(8, 8, 3, 1, 1)
+        module.load_state_dict({"weight": other.weight.detach(), "bias": other.bias.detach()})
+        torch.testing.assert_close(module(x), torch.relu(other(x)), atol=1e-5, rtol=1e-5)
+        assert module.packed.get(module.weight, x.shape) is not first
+        torch.testing.assert_close(twin(x), torch.relu(conv(x)), atol=1e-5, rtol=1e-5)  # the copy kept its weight
+        other_size = torch.randn(2, 8, 5, 7).contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(module(other_size), torch.relu(other(other_size)), atol=1e-5, rtol=1e-5)
+
+
 @pytest.mark.parametrize("act", ["relu", "leaky_relu", "none"])
 @pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("geometry", [(4, 2, 1, 0), (3, 2, 1, 1)])  # kernel, stride, padding, output padding
@@ -273,3 +297,5 @@ def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
     assert fast.counts["transposed_convs"] == (7 if fused else 0)
     assert any(isinstance(m, ConvAct) for m in fast.modules()) == fused
     assert any(isinstance(m, nn.ConvTranspose2d) for m in fast.modules()) != fused
+    assert (fast.counts["packed_convs"] > 0) == fused
+    assert any(type(m) is nn.Conv2d for m in fast.modules()) != fused
