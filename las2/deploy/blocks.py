@@ -74,10 +74,6 @@ def chunk_rows(rows: int, hidden: int, chunk_elements: int | None) -> int:
     return -(-rows // chunks)  # chunks of equal size (the last one at most ``chunks`` rows shorter)
 
 
-def _pack_linear(weight: Tensor, input_size: list[int]) -> Tensor:
-    return torch.ops.mkldnn._reorder_linear_weight(weight, input_size[0])
-
-
 def _pack_conv(weight: Tensor, input_size: list[int], geometry: tuple) -> Tensor:
     padding, stride, dilation, groups = geometry
     return torch.ops.mkldnn._reorder_convolution_weight(weight, padding, stride, dilation, groups, input_size)
@@ -95,8 +91,9 @@ class PackedWeight:
 
     Given a weight in its plain layout, a oneDNN convolution or inner product reorders it into its blocked
     layout on every call; with the blocked copy it does not (outputs are bit-identical). On two Sapphire Rapids
-    cores in bf16 that saved 30–70 µs per 3×3 convolution, 5–10 µs per inner product and 0.4–0.5 ms per
-    320→160 transposed convolution of LAS2-S. The copy is made for the first input's size (any other size
+    cores in bf16 that saved 30–70 µs per 3×3 convolution and 0.4–0.5 ms per 320→160 transposed convolution
+    of LAS2-S (convolutions only: for the inner products it saved 5–10 µs a call, nothing measurable per
+    forward, for a second copy of their weights). The copy is made for the first input's size (any other size
     still runs: oneDNN then reorders as before) and remade when the weight changes (another tensor, dtype or
     in-place version). Not copied by ``copy.deepcopy`` (a copy packs its own weight on first use).
     """
@@ -274,7 +271,6 @@ class OneDNNFasterNetBlock(nn.Module):
         self.register_buffer("b1", b1)  # hidden
         self.register_buffer("w2", w2)  # dim × hidden
         self.fused = onednn_fusion_available()
-        self.w1_packed, self.w2_packed = PackedWeight(_pack_linear), PackedWeight(_pack_linear)
 
     def forward(self, x: Tensor) -> Tensor:
         b, _, h, w = x.shape
@@ -297,9 +293,8 @@ class OneDNNFasterNetBlock(nn.Module):
     def _fused_rows(self, mixed: Tensor, rows: Tensor) -> Tensor:
         """rows + W2 · GELU(W1 · [mixed | rows[:, c:]] + b1) for a block of pixel rows, in two fused primitives."""
         inputs = torch.cat([mixed, rows[:, self.dim_conv :]], dim=1)
-        w1, w2 = self.w1_packed.get(self.w1, inputs.shape), self.w2_packed.get(self.w2, inputs.shape)
-        hidden = torch.ops.mkldnn._linear_pointwise(inputs, w1, self.b1, "gelu", [], "none")
-        return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, w2, None, "add")
+        hidden = torch.ops.mkldnn._linear_pointwise(inputs, self.w1, self.b1, "gelu", [], "none")
+        return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
 
 
 class OneDNNStripAttention(nn.Module):
@@ -336,7 +331,6 @@ class OneDNNStripAttention(nn.Module):
             PackedWeight(partial(_pack_conv, geometry=(padding, [1, 1], [1, 1], self.groups)))
             for padding in self.vertical_padding
         ]
-        self.gate_packed = PackedWeight(_pack_linear)
 
     def _vertical(self, index: int, packed_for: torch.Size | None = None) -> tuple:
         """(weight, bias, padding, stride, dilation, groups) of vertical strip ``index``; the weight blocked for
@@ -359,9 +353,9 @@ class OneDNNStripAttention(nn.Module):
                     total, horizontal[index](a), *self._vertical(index, a.shape), "add", None, None, [], ""
                 )
             b, _, h, w = total.shape
-            total_rows = as_rows(total)
-            gate = self.gate_packed.get(self.gate_weight, total_rows.shape)
-            rows = torch.ops.mkldnn._linear_pointwise.binary(total_rows, as_rows(cost), gate, self.gate_bias, "mul")
+            rows = torch.ops.mkldnn._linear_pointwise.binary(
+                as_rows(total), as_rows(cost), self.gate_weight, self.gate_bias, "mul"
+            )
             return from_rows(rows, b, h, w)
         total = a
         for index, conv in enumerate(horizontal):

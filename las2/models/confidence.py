@@ -72,6 +72,11 @@ def confidence_map(prob: Tensor, disparity: Tensor, size: tuple[int, int] | torc
     Returns:
         float32 B×1×H×W in [0, 1].
     """
-    conf = quarter_confidence(prob, disparity)
-    conf = F.interpolate(conf, size=tuple(size), mode="bilinear", align_corners=False)
-    return conf.clamp(0.0, 1.0)
+    return upsample_confidence(quarter_confidence(prob, disparity), size)
+
+
+def upsample_confidence(quarter: Tensor, size: tuple[int, int] | torch.Size) -> Tensor:
+    """:func:`quarter_confidence` B×1×h×w → float32 B×1×H×W in [0, 1] (bilinear, clamped in place): the last
+    step of :func:`confidence_map`, which a model may run last to keep the full-resolution map short-lived."""
+    conf = F.interpolate(quarter, size=tuple(size), mode="bilinear", align_corners=False)
+    return conf.clamp_(0.0, 1.0)

@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.models.aggregation import CostAggregation, use_training_strips
-from las2.models.confidence import confidence_map
+from las2.models.confidence import quarter_confidence, upsample_confidence
 from las2.models.cost_volume import CORRELATION_METHODS, Correlation
 from las2.models.neck import FeatureNet
 from las2.models.records import ModelRecord, register
@@ -241,15 +241,21 @@ class LAS2(nn.Module):
             feats_r = None
         logits = self.cost_agg(cost, feats_l)
         del cost
+        if not keep_features:
+            feats_l = feats_l[:1]  # the context head needs only p2
         disp, prob = self.regression(logits)
         del logits
-        conf = confidence_map(prob, disp, left.shape[-2:]) if confidence else None
+        conf = quarter_confidence(prob, disp) if confidence else None  # brought to full size last
         del prob
         weight_logits = self.refine_3(self.refine_2(self.refine_1(feats_l[0]), self.stem_2(left_n)))
         del left_n
         if not keep_features:
             feats_l = None
-        return _Pass(self.upsample(disp * 4.0, weight_logits), disp, conf, feats_l, feats_r)
+        disparity = self.upsample(disp * 4.0, weight_logits)
+        del weight_logits
+        if conf is not None:
+            conf = upsample_confidence(conf, left.shape[-2:])
+        return _Pass(disparity, disp, conf, feats_l, feats_r)
 
     def forward(
         self,
