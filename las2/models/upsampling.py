@@ -51,8 +51,8 @@ def pixel_row_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
         (disparity B×1×h×w float32 in quarter-resolution pixels; probabilities B×D×h×w float32, channels-last).
     """
     b, d, h, w = logits.shape
-    rows = logits.permute(0, 2, 3, 1).reshape(b * h * w, d).float()
-    prob = torch.softmax(rows, dim=1)
+    rows = logits.permute(0, 2, 3, 1).reshape(b * h * w, d)
+    prob = torch.softmax(rows, dim=1, dtype=torch.float32)  # read in its own dtype, computed in float32
     values = torch.arange(d, device=logits.device, dtype=torch.float32).view(d, 1)
     disparity = torch.mm(prob, values).view(b, h, w, 1).permute(0, 3, 1, 2)
     return disparity, prob.view(b, h, w, d).permute(0, 3, 1, 2)
