@@ -332,8 +332,8 @@ workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse,
 of bf16 (dynamo cannot trace ``torch.ops.mkldnn._linear_pointwise``), and without LAS2-H's CPU components (their
 fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain blocks' elementwise
 work itself. LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, one window (``benchmarks/cpu_speed.py
---variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 131 ms, eager with the GEMM blocks
-133 ms, eager with the oneDNN fused blocks (the default) 129 ms; compiling does not pay in bf16."""
+--variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 140 ms, eager with the GEMM blocks
+147 ms, eager with the oneDNN fused blocks (the default) 131 ms; compiling does not pay in bf16."""
 
 
 def optimize_for_inference(
