@@ -378,6 +378,16 @@ ACTIVATIONS = tuple(_ACTIVATIONS)
 """Activations :class:`ConvAct` fuses into its convolution."""
 
 
+def _activation_args(owner: str, conv: nn.Module, act: str, negative_slope: float) -> tuple[str, list[float]]:
+    """(act, its oneDNN scalars) for :class:`ConvAct` / :class:`ConvTransposeAct`, after checking ``act`` and that
+    ``conv`` is zero-padded with numeric padding."""
+    if act not in _ACTIVATIONS:
+        raise ValueError(f"act must be one of {list(ACTIVATIONS)}, got {act!r}")
+    if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+        raise ValueError(f"{owner} needs a zero-padded {type(conv).__name__} with numeric padding")
+    return act, [float(negative_slope)] if act == "leaky_relu" else []
+
+
 class ConvAct(nn.Module):
     """act(conv(x)) for a trained ``nn.Conv2d`` (zero padding), ``act`` one of :data:`ACTIVATIONS`.
 
@@ -397,15 +407,10 @@ class ConvAct(nn.Module):
         negative_slope: float = 0.01,
     ) -> None:
         super().__init__()
-        if act not in _ACTIVATIONS:
-            raise ValueError(f"act must be one of {list(ACTIVATIONS)}, got {act!r}")
-        if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
-            raise ValueError("ConvAct needs a zero-padded Conv2d with numeric padding")
-        self.act = act
-        self.scalars = [float(negative_slope)] if act == "leaky_relu" else []
+        self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
         w = (conv.weight if weight is None else weight).detach().clone()
         b = (conv.bias if bias is None else bias) if use_bias else None
-        self.register_buffer("weight", w.contiguous())  # plain layout: measured faster for the fused primitive
+        self.register_buffer("weight", w.contiguous())  # plain layout; the fused primitive uses `packed`
         self.register_buffer("bias", None if b is None else b.detach().clone())
         self.padding = list(conv.padding)
         self.stride = list(conv.stride)
@@ -450,12 +455,7 @@ class ConvTransposeAct(nn.Module):
 
     def __init__(self, conv: nn.ConvTranspose2d, act: str = "none", negative_slope: float = 0.01) -> None:
         super().__init__()
-        if act not in _ACTIVATIONS:
-            raise ValueError(f"act must be one of {list(ACTIVATIONS)}, got {act!r}")
-        if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
-            raise ValueError("ConvTransposeAct needs a zero-padded ConvTranspose2d with numeric padding")
-        self.act = act
-        self.scalars = [float(negative_slope)] if act == "leaky_relu" else []
+        self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
         self.register_buffer("weight", conv.weight.detach().clone().contiguous())  # C_in × C_out/g × k × k
         self.register_buffer("bias", None if conv.bias is None else conv.bias.detach().clone())
         self.padding = list(conv.padding)

@@ -133,7 +133,41 @@ def _uses_onednn_fusion(options: InferenceOptions) -> bool:
     return options.onednn_fusion and options.precision == "bf16" and onednn_fusion_available()
 
 
-_FUSABLE_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU)
+def _is_zero_padded(conv: nn.Module) -> bool:
+    return conv.padding_mode == "zeros" and not isinstance(conv.padding, str)
+
+
+def _fuse_following_activations(model: nn.Module, conv_type: type, build: Any, alone: bool) -> int:
+    """In every ``nn.Sequential`` of ``model``, each zero-padded ``conv_type`` module followed (after any
+    ``nn.Identity``, such as a folded BatchNorm) by ReLU or leaky ReLU becomes ``build(conv, act, slope)`` and
+    the activation ``nn.Identity``; with ``alone`` one without such an activation becomes
+    ``build(conv, "none", 0.01)``. Returns the number replaced."""
+    count = 0
+    for module in list(model.modules()):
+        if not isinstance(module, nn.Sequential):
+            continue
+        names = list(module._modules)
+        for index, name in enumerate(names):
+            conv = module._modules[name]
+            if type(conv) is not conv_type or not _is_zero_padded(conv):
+                continue
+            after = index + 1
+            while after < len(names) and isinstance(module._modules[names[after]], nn.Identity):
+                after += 1
+            act = module._modules[names[after]] if after < len(names) else None
+            if isinstance(act, nn.LeakyReLU):
+                module._modules[name] = build(conv, "leaky_relu", act.negative_slope)
+            elif isinstance(act, nn.ReLU):
+                module._modules[name] = build(conv, "relu", 0.01)
+            elif alone:
+                module._modules[name] = build(conv, "none", 0.01)
+                count += 1
+                continue
+            else:
+                continue
+            module._modules[names[after]] = nn.Identity()
+            count += 1
+    return count
 
 
 def fuse_conv_activations(model: nn.Module) -> int:
@@ -141,32 +175,9 @@ def fuse_conv_activations(model: nn.Module) -> int:
     such as a folded BatchNorm) by ReLU or leaky ReLU becomes one :class:`ConvAct`; the activation becomes
     ``nn.Identity``. In place; returns the number fused. Same function (the activation runs in the
     convolution's epilogue)."""
-    fused = 0
-    for module in list(model.modules()):
-        if not isinstance(module, nn.Sequential):
-            continue
-        names = list(module._modules)
-        for index, name in enumerate(names):
-            conv = module._modules[name]
-            if type(conv) is not nn.Conv2d or conv.padding_mode != "zeros" or isinstance(conv.padding, str):
-                continue
-            after = index + 1
-            while after < len(names) and isinstance(module._modules[names[after]], nn.Identity):
-                after += 1
-            act = module._modules[names[after]] if after < len(names) else None
-            if not isinstance(act, _FUSABLE_ACTIVATIONS):
-                continue
-            if isinstance(act, nn.LeakyReLU):
-                module._modules[name] = ConvAct(conv, "leaky_relu", negative_slope=act.negative_slope)
-            else:
-                module._modules[name] = ConvAct(conv, "relu")
-            module._modules[names[after]] = nn.Identity()
-            fused += 1
-    return fused
-
-
-def _is_zero_padded(conv: nn.Module) -> bool:
-    return conv.padding_mode == "zeros" and not isinstance(conv.padding, str)
+    return _fuse_following_activations(
+        model, nn.Conv2d, lambda conv, act, slope: ConvAct(conv, act, negative_slope=slope), alone=False
+    )
 
 
 def fuse_transposed_convs(model: nn.Module) -> int:
@@ -174,28 +185,7 @@ def fuse_transposed_convs(model: nn.Module) -> int:
     ``nn.Sequential`` with the ReLU or leaky ReLU that follows it (after any ``nn.Identity``, such as a folded
     BatchNorm; that activation becomes ``nn.Identity``), elsewhere alone (``act="none"``). In place; returns
     the number replaced. Same function."""
-    fused = 0
-    for module in list(model.modules()):
-        if not isinstance(module, nn.Sequential):
-            continue
-        names = list(module._modules)
-        for index, name in enumerate(names):
-            conv = module._modules[name]
-            if type(conv) is not nn.ConvTranspose2d or not _is_zero_padded(conv):
-                continue
-            after = index + 1
-            while after < len(names) and isinstance(module._modules[names[after]], nn.Identity):
-                after += 1
-            act = module._modules[names[after]] if after < len(names) else None
-            fused += 1
-            if isinstance(act, nn.LeakyReLU):
-                module._modules[name] = ConvTransposeAct(conv, "leaky_relu", negative_slope=act.negative_slope)
-            elif isinstance(act, nn.ReLU):
-                module._modules[name] = ConvTransposeAct(conv, "relu")
-            else:
-                module._modules[name] = ConvTransposeAct(conv)
-                continue
-            module._modules[names[after]] = nn.Identity()
+    fused = _fuse_following_activations(model, nn.ConvTranspose2d, ConvTransposeAct, alone=True)
     return fused + _replace_modules(
         model, lambda m: type(m) is nn.ConvTranspose2d and _is_zero_padded(m), ConvTransposeAct
     )
