@@ -181,6 +181,20 @@ def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
     )
 
 
+def bound_heap_for(matcher: Any) -> bool:
+    """:func:`las2.deploy.runtime.bound_heap` for this command's process when ``matcher`` runs a feed-forward
+    LAS2 network on the CPU (LAS2-S at 384×1248: 10–30 MB less peak memory at the same speed). Not for LAS2-H,
+    whose iterations allocate many large blocks anew (measured 10–20 % slower with it), nor for SGBM or ONNX
+    matchers. Returns whether the thresholds were set."""
+    from las2.deploy.runtime import bound_heap
+    from las2.models.records import is_iterative
+
+    model = getattr(matcher, "model", None)
+    if model is None or getattr(matcher, "device", None) != "cpu" or is_iterative(model):
+        return False
+    return bound_heap()
+
+
 def _expand(spec: str) -> list[Path]:
     if any(ch in spec for ch in "*?["):
         return [Path(p) for p in sorted(glob.glob(spec)) if Path(p).is_file()]

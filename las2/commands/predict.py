@@ -7,7 +7,14 @@ import sys
 from pathlib import Path
 
 from las2.commands import rig as rig_options
-from las2.commands.common import add_model_arguments, build_matcher, output_names, prepare_output_dir, resolve_pairs
+from las2.commands.common import (
+    add_model_arguments,
+    bound_heap_for,
+    build_matcher,
+    output_names,
+    prepare_output_dir,
+    resolve_pairs,
+)
 from las2.commands.predict_options import add_scale_arguments, check_predict_args
 from las2.errors import InputError
 from las2.outputs import OUTPUT_KINDS, write_outputs
@@ -120,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         _check_first_image(args, intrinsics, pairs[0][0])
     out_dir = prepare_output_dir(args.output_dir)
     matcher = build_matcher(args)
+    bound_heap_for(matcher)
     print(
         f"las2 predict: {len(pairs)} pair(s), model {getattr(matcher, 'model_name', 'onnx')}, "
         f"weights: {getattr(matcher, 'weights_description', '-')}",

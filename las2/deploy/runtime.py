@@ -9,6 +9,8 @@
   CPU, Triton on CUDA; where compiling fails it warns once and runs uncompiled).
 - :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
   the CPU on Ampere and newer GPUs.
+- :func:`bound_heap`: glibc allocator thresholds for inference processes (``las2 predict``, ``demo`` and
+  ``eval`` set them for the feed-forward models): less resident memory at no measured speed cost.
 """
 
 from __future__ import annotations
@@ -146,3 +148,43 @@ def strict_fp32() -> None:
 
     torch.backends.cuda.matmul.fp32_precision = "ieee"
     torch.backends.cudnn.conv.fp32_precision = "ieee"
+
+
+HEAP_MMAP_THRESHOLD = 4 << 20
+"""Bytes from which :func:`bound_heap` has glibc map blocks on their own (returned to the system when freed)."""
+HEAP_TRIM_THRESHOLD = 64 << 20
+"""Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back."""
+
+
+def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = HEAP_TRIM_THRESHOLD) -> bool:
+    """Fix glibc's allocator thresholds for this process (``mallopt``): blocks of at least ``mmap_threshold``
+    bytes are mapped on their own and go back to the system when freed, and free memory at the heap's top
+    above ``trim_threshold`` is returned.
+
+    By default glibc raises its mmap threshold to the size of the largest block freed so far (up to 32 MB), so
+    the multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak
+    resident. Measured on two Sapphire Rapids cores, ``StereoMatcher("las2-s").predict`` at 384×1248, peak RSS
+    above ``import torch``: bf16 162–168 → 153–158 MB, fp32 218–231 → 188–197 MB, at the same latency
+    (LAS2-M bf16: no change either way). Not for LAS2-H: its iterations allocate many large blocks anew,
+    each then mapped and faulted in again (10–20 % slower, for 7–38 MB less). Process-wide: call it once, early,
+    in a process that runs inference (``las2 predict``, ``las2 demo`` and ``las2 eval`` do for S/M/L on the
+    CPU, :func:`las2.commands.common.bound_heap_for`). Returns False and changes nothing where the C
+    library is not glibc or the environment already sets allocator options (``MALLOC_*`` or a ``malloc``
+    entry in ``GLIBC_TUNABLES``): the user's settings win.
+    """
+    import ctypes
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    if any(name.startswith("MALLOC_") for name in os.environ) or "malloc" in os.environ.get("GLIBC_TUNABLES", ""):
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version  # noqa: B018 (glibc only: musl and others have no such symbol)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return bool(mallopt(m_mmap_threshold, int(mmap_threshold))) and bool(mallopt(m_trim_threshold, int(trim_threshold)))

@@ -48,3 +48,68 @@ def test_set_threads_round_trip():
         torch.set_num_threads(current)
     with pytest.raises(InputError):
         set_threads(0)
+
+
+def _glibc() -> bool:
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        ctypes.CDLL(None).gnu_get_libc_version  # noqa: B018
+    except AttributeError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _glibc(), reason="bound_heap sets glibc allocator options; this C library is not glibc")
+def test_bound_heap_sets_glibc_thresholds_unless_the_environment_does():
+    """In a fresh interpreter, a 16 MB block is freed and allocated again. By default glibc has raised its mmap
+    threshold by then and serves the second block from the heap; after ``bound_heap()`` it is mapped on its own
+    (glibc's count of mapped bytes, ``mallinfo2().hblkhd``, grows by 16 MB). With MALLOC_* or a malloc
+    GLIBC_TUNABLES entry in the environment ``bound_heap`` changes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import ctypes, sys\n"
+        "from las2.deploy.runtime import bound_heap\n"
+        "ok = bound_heap() if sys.argv[1] == '1' else None\n"
+        "class Info(ctypes.Structure):\n"
+        "    _fields_ = [(n, ctypes.c_size_t) for n in 'arena ordblks smblks hblks hblkhd usmblks fsmblks "
+        "uordblks fordblks keepcost'.split()]\n"
+        "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p; libc.free.argtypes = [ctypes.c_void_p]\n"
+        "libc.mallinfo2.restype = Info\n"
+        "libc.free(libc.malloc(16 << 20))\n"
+        "before = libc.mallinfo2().hblkhd; p = libc.malloc(16 << 20); mapped = libc.mallinfo2().hblkhd - before\n"
+        "libc.free(p)\n"
+        "print(ok, mapped >= 16 << 20)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+
+    def run(flag: str, extra: dict[str, str]) -> list[str]:
+        done = subprocess.run(
+            [sys.executable, "-c", probe, flag], env={**env, **extra}, capture_output=True, text=True, check=True
+        )
+        return done.stdout.split()
+
+    assert run("0", {}) == ["None", "False"]  # glibc's default: the second block comes from the heap
+    assert run("1", {}) == ["True", "True"]  # bounded: mapped on its own (and returned when freed)
+    assert run("1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "False"]  # the user's environment wins
+    assert run("1", {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
+
+
+def test_bound_heap_for_feed_forward_cpu_matchers_only(monkeypatch):
+    """The CLI bounds the heap for LAS2-S/M/L on the CPU, not for LAS2-H (slower with it) or SGBM."""
+    import las2
+    import las2.deploy.runtime as runtime
+    from las2.commands.common import bound_heap_for
+
+    calls: list[int] = []
+    monkeypatch.setattr(runtime, "bound_heap", lambda: calls.append(1) is None)
+    assert bound_heap_for(las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False))
+    assert not bound_heap_for(las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False))
+    assert not bound_heap_for(las2.StereoMatcher("sgbm"))
+    assert calls == [1]
