@@ -24,6 +24,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -87,15 +88,13 @@ def _pack_conv_transpose(weight: Tensor, input_size: list[int], geometry: tuple)
 
 
 class PackedWeight:
-    """oneDNN's blocked copy of one weight for a fused primitive, made on the first call and then reused.
+    """oneDNN's blocked copy of one weight for a fused primitive, made on the first call and then reused, beside
+    the plain weight (the strip attention's vertical convolutions, whose plain weights stay buffers; the
+    convolution modules keep a single copy, see :class:`_BlockedWeightConv`).
 
-    Given a weight in its plain layout, a oneDNN convolution or inner product reorders it into its blocked
-    layout on every call; with the blocked copy it does not (outputs are bit-identical). On two Sapphire Rapids
-    cores in bf16 that saved 30–70 µs per 3×3 convolution and 0.4–0.5 ms per 320→160 transposed convolution
-    of LAS2-S (convolutions only: for the inner products it saved 5–10 µs a call, nothing measurable per
-    forward, for a second copy of their weights). The copy is made for the first input's size (any other size
-    still runs: oneDNN then reorders as before) and remade when the weight changes (another tensor, dtype or
-    in-place version). Not copied by ``copy.deepcopy`` (a copy packs its own weight on first use).
+    The copy is made for the first input's size (any other size still runs: oneDNN then reorders as before)
+    and remade when the weight changes (another tensor, dtype or in-place version). Not copied by
+    ``copy.deepcopy`` (a copy packs its own weight on first use).
     """
 
     def __init__(self, pack: Callable[[Tensor, list[int]], Tensor]) -> None:
@@ -388,7 +387,83 @@ def _activation_args(owner: str, conv: nn.Module, act: str, negative_slope: floa
     return act, [float(negative_slope)] if act == "leaky_relu" else []
 
 
-class ConvAct(nn.Module):
+class _BlockedWeightConv(nn.Module):
+    """Base of :class:`ConvAct` and :class:`ConvTransposeAct`: a ``weight`` buffer that the fused oneDNN
+    primitive uses in oneDNN's blocked layout, kept as that one copy.
+
+    On the first fused call the plain weight is blocked (``pack(weight, input_size)``, for that input's size;
+    other sizes still run, oneDNN then reorders as it would for a plain weight). If the plain weight can be
+    rebuilt exactly from the blocked one (``to_dense``; checked once), the plain buffer is released (``weight``
+    becomes an empty tensor of its dtype): one copy of the weight in memory, not two. The plain tensor is
+    rebuilt wherever it is needed: the plain path (autocast, gradients, another dtype), ``state_dict``,
+    ``copy.deepcopy`` / pickling and ``.to()``-style moves. A new weight (assignment, ``load_state_dict``, an
+    in-place change of a kept plain weight) is blocked again on the next call. Blocking saved 30–70 µs per 3×3
+    convolution call and 0.4–0.5 ms per 320→160 transposed convolution call of LAS2-S in bf16 on two Sapphire
+    Rapids cores (bit-identical outputs).
+    """
+
+    weight: Tensor
+
+    def _init_blocked(self, pack: Callable[[Tensor, list[int]], Tensor]) -> None:
+        self._pack = pack
+        self._blocked: Tensor | None = None
+        self._blocked_from: tuple[Tensor, int | None] | None = None  # the plain weight it was made from, if kept
+        self.weight_shape = tuple(self.weight.shape)
+
+    def _unblock(self, blocked: Tensor) -> Tensor:
+        """The plain weight from the blocked one (what ``to_dense`` gives for convolutions)."""
+        return blocked.to_dense()
+
+    def _released(self) -> bool:
+        return self._blocked is not None and self.weight.numel() == 0
+
+    def blocked_weight(self, input_size: list[int] | torch.Size) -> Tensor:
+        """The weight in oneDNN's blocked layout (made from the plain weight on first use)."""
+        plain = self.weight
+        version = None if plain.is_inference() else plain._version  # inference tensors have no version
+        if self._blocked is not None and (self._released() or self._blocked_from == (plain, version)):
+            return self._blocked
+        blocked = self._pack(plain, list(input_size))
+        self._blocked = blocked  # set before the plain weight goes: a concurrent caller sees one of them
+        self.weight_shape = tuple(plain.shape)
+        if torch.equal(self._unblock(blocked), plain):
+            self._blocked_from = None
+            self.weight = plain.new_empty(0)
+        else:  # a layout to_dense does not invert: keep both copies
+            self._blocked_from = (plain, version)
+        return blocked
+
+    def plain_weight(self) -> Tensor:
+        """The weight in its plain layout (rebuilt from the blocked copy once that is the only one)."""
+        return self._unblock(self._blocked).contiguous() if self._released() else self.weight
+
+    def _materialize(self) -> None:
+        if self._released():
+            self.weight = self.plain_weight()
+        self._blocked = self._blocked_from = None
+
+    def _apply(self, fn: Any, recurse: bool = True) -> nn.Module:
+        self._materialize()  # dtype / device moves act on the plain weight
+        return super()._apply(fn, recurse)
+
+    def _save_to_state_dict(self, destination: dict, prefix: str, keep_vars: bool) -> None:
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+        if self._released():
+            destination[prefix + "weight"] = self.plain_weight()
+
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any) -> None:
+        self._materialize()
+        super()._load_from_state_dict(state_dict, prefix, *args)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        if self._released():
+            state["_buffers"] = {**state["_buffers"], "weight": self.plain_weight()}
+        state["_blocked"] = state["_blocked_from"] = None
+        return state
+
+
+class ConvAct(_BlockedWeightConv):
     """act(conv(x)) for a trained ``nn.Conv2d`` (zero padding), ``act`` one of :data:`ACTIVATIONS`.
 
     On the CPU, outside autocast and for float32/bfloat16 input, the activation is fused into the oneDNN
@@ -410,28 +485,25 @@ class ConvAct(nn.Module):
         self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
         w = (conv.weight if weight is None else weight).detach().clone()
         b = (conv.bias if bias is None else bias) if use_bias else None
-        self.register_buffer("weight", w.contiguous())  # plain layout; the fused primitive uses `packed`
+        self.register_buffer("weight", w.contiguous())  # plain layout until the fused primitive blocks it
         self.register_buffer("bias", None if b is None else b.detach().clone())
         self.padding = list(conv.padding)
         self.stride = list(conv.stride)
         self.dilation = list(conv.dilation)
         self.groups = int(conv.groups)
         self.fused = fused_conv_available()
-        geometry = (self.padding, self.stride, self.dilation, self.groups)
-        self.packed = PackedWeight(partial(_pack_conv, geometry=geometry))
+        self._init_blocked(partial(_pack_conv, geometry=(self.padding, self.stride, self.dilation, self.groups)))
 
     def forward(self, x: Tensor, add: Tensor | None = None) -> Tensor:
         """act(conv(x) + add); ``add`` (optional) has the output's shape."""
-        weight = self.weight.to(x.dtype)
         bias = None if self.bias is None else self.bias.to(x.dtype)
-        if self.fused and _onednn_ready(x, weight) and (add is None or self.act == "relu"):
-            # the blocked copy is kept where there is no per-call cast
-            packed = self.packed.get(weight, x.shape) if weight is self.weight else weight
-            args = (packed, bias, self.padding, self.stride, self.dilation, self.groups)
+        if self.fused and _onednn_ready(x, self.weight) and (add is None or self.act == "relu"):
+            args = (self.blocked_weight(x.shape), bias, self.padding, self.stride, self.dilation, self.groups)
             if add is None:
                 return torch.ops.mkldnn._convolution_pointwise(x, *args, self.act, self.scalars, "")
             # oneDNN fuses add then ReLU (other activations after an add are not fused)
             return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
+        weight = self.plain_weight().to(x.dtype)
         y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
         if add is not None:
             y = y + add
@@ -439,10 +511,10 @@ class ConvAct(nn.Module):
 
     def extra_repr(self) -> str:
         slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
-        return f"{tuple(self.weight.shape)}, act={self.act}{slope}, fused={self.fused}"
+        return f"{self.weight_shape}, act={self.act}{slope}, fused={self.fused}"
 
 
-class ConvTransposeAct(nn.Module):
+class ConvTransposeAct(_BlockedWeightConv):
     """act(conv_transpose(x)) for a trained ``nn.ConvTranspose2d`` (zero padding), ``act`` one of
     :data:`ACTIVATIONS` (``"none"``: the bare transposed convolution).
 
@@ -465,18 +537,20 @@ class ConvTransposeAct(nn.Module):
         self.groups = int(conv.groups)
         self.fused = fused_conv_available() and hasattr(torch.ops.mkldnn, "_convolution_transpose_pointwise")
         geometry = (self.padding, self.output_padding, self.stride, self.dilation, self.groups)
-        self.packed = PackedWeight(partial(_pack_conv_transpose, geometry=geometry))
+        self._init_blocked(partial(_pack_conv_transpose, geometry=geometry))
+
+    def _unblock(self, blocked: Tensor) -> Tensor:
+        # oneDNN holds a transposed convolution's weight output-major; for one group that is a transpose
+        return blocked.to_dense().transpose(0, 1) if self.groups == 1 else blocked.to_dense()
 
     def forward(self, x: Tensor) -> Tensor:
-        weight = self.weight.to(x.dtype)
         bias = None if self.bias is None else self.bias.to(x.dtype)
-        if self.fused and _onednn_ready(x, weight):
-            # the blocked copy is kept where there is no per-call cast
-            packed = self.packed.get(weight, x.shape) if weight is self.weight else weight
+        if self.fused and _onednn_ready(x, self.weight):
             return torch.ops.mkldnn._convolution_transpose_pointwise(
-                x, packed, bias, self.padding, self.output_padding, self.stride, self.dilation, self.groups,
-                self.act, self.scalars, "",
+                x, self.blocked_weight(x.shape), bias, self.padding, self.output_padding, self.stride,
+                self.dilation, self.groups, self.act, self.scalars, "",
             )  # fmt: skip
+        weight = self.plain_weight().to(x.dtype)
         y = F.conv_transpose2d(
             x, weight, bias, self.stride, self.padding, self.output_padding, self.groups, self.dilation
         )
@@ -484,7 +558,7 @@ class ConvTransposeAct(nn.Module):
 
     def extra_repr(self) -> str:
         slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
-        return f"{tuple(self.weight.shape)}, act={self.act}{slope}, fused={self.fused}"
+        return f"{self.weight_shape}, act={self.act}{slope}, fused={self.fused}"
 
 
 class GemmConv1x1(nn.Module):

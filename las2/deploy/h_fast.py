@@ -140,8 +140,8 @@ class FusedUpdateBlock(nn.Module):
             raise ValueError(f"inp has {c} channels, the update block expects {self.inp_ch}")
         n = b * h * w
         inp_part = self.conv0_inp(inp.contiguous(memory_format=torch.channels_last))
-        x_ch = self.conv0_motion.weight.shape[0]
-        x_rows = inp.new_empty(n, self.conv0_motion.weight.shape[1])  # [m | δ]
+        x_ch = self.conv0_motion.weight_shape[0]
+        x_rows = inp.new_empty(n, self.conv0_motion.weight_shape[1])  # [m | δ]
         u_rows = inp.new_empty(n, x_ch + self.hidden)
         return _FusedContext(inp_part, x_rows, u_rows, (b, h, w))
 

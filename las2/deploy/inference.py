@@ -21,7 +21,7 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
   :class:`las2.deploy.blocks.ConvAct` (the activation fused into the convolution) and transposed
   convolutions :class:`las2.deploy.blocks.ConvTransposeAct` (one oneDNN deconvolution, with the activation
   that follows it fused); all these primitives, and the remaining convolutions (as ``ConvAct`` without
-  activation), keep their weights in oneDNN's blocked layout (:class:`las2.deploy.blocks.PackedWeight`);
+  activation), keep their weights in oneDNN's blocked layout, made once instead of on every call;
 - ``fold_bn``: every remaining BatchNorm is folded into the convolution before it;
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
@@ -193,7 +193,7 @@ def fuse_transposed_convs(model: nn.Module) -> int:
 
 def pack_convolutions(model: nn.Module) -> int:
     """Every remaining zero-padded ``nn.Conv2d`` of ``model`` becomes a :class:`ConvAct` without activation,
-    whose weight is blocked for oneDNN once instead of on every call (:class:`las2.deploy.blocks.PackedWeight`).
+    whose weight is blocked for oneDNN once instead of on every call (and then kept only in that layout).
     In place; returns the number replaced. Same function."""
     return _replace_modules(model, lambda m: type(m) is nn.Conv2d and _is_zero_padded(m), ConvAct)
 

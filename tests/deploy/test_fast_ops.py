@@ -210,9 +210,9 @@ def test_fuse_conv_activations_keeps_the_function():
     assert model[0][0].act == "leaky_relu" and model[0][0].scalars == [0.2]
 
 
-def test_packed_weights_follow_the_weight_and_are_not_deep_copied():
-    """The blocked weight copy gives the plain weight's outputs, is remade when the weight changes in place
-    (load_state_dict) and is not shared by a deep copy."""
+def test_blocked_weight_is_the_one_copy_and_follows_the_weight():
+    """After the first fused call the conv keeps only oneDNN's blocked weight; the plain weight comes back
+    exactly for state_dict, deepcopy, dtype moves and the plain path, and a new weight is blocked again."""
     if not fused_conv_available():
         pytest.skip("this torch build has no oneDNN fused convolution")
     torch.manual_seed(0)
@@ -220,18 +220,34 @@ def test_packed_weights_follow_the_weight_and_are_not_deep_copied():
     module = ConvAct(conv, "relu")
     x = torch.randn(1, 8, 9, 14).contiguous(memory_format=torch.channels_last)
     with torch.no_grad():
-        torch.testing.assert_close(module(x), torch.relu(conv(x)), atol=1e-5, rtol=1e-5)
-        first = module.packed.get(module.weight, x.shape)
-        assert first is module.packed.get(module.weight, x.shape)  # kept between calls
+        expected = torch.relu(conv(x))
+        torch.testing.assert_close(module(x), expected, atol=1e-5, rtol=1e-5)
+        assert module.weight.numel() == 0 and module.weight_shape == (8, 8, 3, 3)  # released: one copy
+        assert torch.equal(module.plain_weight(), conv.weight)
+        assert torch.equal(module.state_dict()["weight"], conv.weight)
         twin = copy.deepcopy(module)
-        assert twin.packed._cache is None
+        assert torch.equal(twin.weight, conv.weight)  # the copy holds the plain weight until its first call
+        torch.testing.assert_close(twin(x), expected, atol=1e-5, rtol=1e-5)
+        other_size = torch.randn(2, 8, 5, 7).contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(module(other_size), torch.relu(conv(other_size)), atol=1e-5, rtol=1e-5)
         other = nn.Conv2d(8, 8, 3, 1, 1)
         module.load_state_dict({"weight": other.weight.detach(), "bias": other.bias.detach()})
         torch.testing.assert_close(module(x), torch.relu(other(x)), atol=1e-5, rtol=1e-5)
-        assert module.packed.get(module.weight, x.shape) is not first
-        torch.testing.assert_close(twin(x), torch.relu(conv(x)), atol=1e-5, rtol=1e-5)  # the copy kept its weight
-        other_size = torch.randn(2, 8, 5, 7).contiguous(memory_format=torch.channels_last)
-        torch.testing.assert_close(module(other_size), torch.relu(other(other_size)), atol=1e-5, rtol=1e-5)
+        low = copy.deepcopy(module).bfloat16()
+        assert low.weight.dtype == torch.bfloat16 and low.weight.shape == (8, 8, 3, 3)
+        torch.testing.assert_close(low(x.bfloat16()).float(), torch.relu(other(x)), atol=0.05, rtol=0.02)
+    torch.testing.assert_close(module(x), torch.relu(other(x)), atol=1e-5, rtol=1e-5)  # grad mode: plain path
+    transposed = ConvTransposeAct(nn.ConvTranspose2d(8, 4, 4, 2, 1), "leaky_relu", negative_slope=0.2)
+    with torch.no_grad():
+        first = transposed(x)
+        assert transposed.weight.numel() == 0
+        torch.testing.assert_close(copy.deepcopy(transposed)(x), first, atol=1e-5, rtol=1e-5)
+        grouped_conv = nn.ConvTranspose2d(8, 8, 4, 2, 1, groups=2)
+        grouped = ConvTransposeAct(grouped_conv)  # a blocked layout to_dense does not invert: both copies kept
+        torch.testing.assert_close(grouped(x), grouped_conv(x), atol=1e-5, rtol=1e-5)
+        blocked = grouped.blocked_weight(x.shape)
+        torch.testing.assert_close(grouped(x), grouped_conv(x), atol=1e-5, rtol=1e-5)
+        assert grouped.weight.shape == (8, 4, 4, 4) and grouped.blocked_weight(x.shape) is blocked
 
 
 @pytest.mark.parametrize("act", ["relu", "leaky_relu", "none"])
