@@ -421,7 +421,9 @@ class _BlockedWeightConv(nn.Module):
         """The weight in oneDNN's blocked layout (made from the plain weight on first use)."""
         plain = self.weight
         version = None if plain.is_inference() else plain._version  # inference tensors have no version
-        if self._blocked is not None and (self._released() or self._blocked_from == (plain, version)):
+        source = self._blocked_from
+        kept = source is not None and source[0] is plain and source[1] == version
+        if self._blocked is not None and (self._released() or kept):
             return self._blocked
         blocked = self._pack(plain, list(input_size))
         self._blocked = blocked  # set before the plain weight goes: a concurrent caller sees one of them

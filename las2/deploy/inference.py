@@ -156,16 +156,16 @@ def _fuse_following_activations(model: nn.Module, conv_type: type, build: Any, a
                 after += 1
             act = module._modules[names[after]] if after < len(names) else None
             if isinstance(act, nn.LeakyReLU):
-                module._modules[name] = build(conv, "leaky_relu", act.negative_slope)
+                kind, slope = "leaky_relu", act.negative_slope
             elif isinstance(act, nn.ReLU):
-                module._modules[name] = build(conv, "relu", 0.01)
+                kind, slope = "relu", 0.01
             elif alone:
-                module._modules[name] = build(conv, "none", 0.01)
-                count += 1
-                continue
+                kind, slope = "none", 0.01
             else:
                 continue
-            module._modules[names[after]] = nn.Identity()
+            module._modules[name] = build(conv, kind, slope)
+            if kind != "none":
+                module._modules[names[after]] = nn.Identity()
             count += 1
     return count
 
@@ -370,7 +370,7 @@ def optimize_for_inference(
             stacklevel=2,
         )
     # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
-    # layout and dtype changes (the fused convolutions keep their weights in the plain layout, measured faster).
+    # layout and dtype changes (the fused convolutions block their weights themselves, on their first call).
     counts["conv_activations"] = counts["strip_attentions"] = counts["transposed_convs"] = 0
     counts["packed_convs"] = 0
     if _uses_onednn_fusion(options):

@@ -248,6 +248,10 @@ def test_blocked_weight_is_the_one_copy_and_follows_the_weight():
         blocked = grouped.blocked_weight(x.shape)
         torch.testing.assert_close(grouped(x), grouped_conv(x), atol=1e-5, rtol=1e-5)
         assert grouped.weight.shape == (8, 4, 4, 4) and grouped.blocked_weight(x.shape) is blocked
+        replacement = nn.ConvTranspose2d(8, 8, 4, 2, 1, groups=2)
+        grouped.weight = replacement.weight.detach().clone()  # a new kept weight: blocked again
+        grouped.bias = replacement.bias.detach().clone()
+        torch.testing.assert_close(grouped(x), replacement(x), atol=1e-5, rtol=1e-5)
 
 
 @pytest.mark.parametrize("act", ["relu", "leaky_relu", "none"])
