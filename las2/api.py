@@ -234,25 +234,24 @@ class StereoMatcher:
 
 
 def _batch_tensor(images: list[np.ndarray], as_float: bool) -> Any:
-    """H×W×3 RGB arrays of one size (uint8 or float32) → B×3×H×W tensor (float32 when ``as_float`` or when the
-    arrays are not all uint8)."""
+    """H×W×3 RGB arrays of one size (uint8 or float32) → B×3×H×W tensor (float32 when ``as_float``; arrays of
+    mixed dtypes stack as float32)."""
     import torch
 
-    batch = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)
-    return batch.float().contiguous() if as_float or batch.dtype != torch.uint8 else batch.contiguous()
+    batch = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2)  # uint8 or float32 (what to_rgb gives)
+    return (batch.float() if as_float else batch).contiguous()
 
 
 def _takes_uint8(model: Any) -> bool:
     """Whether ``model`` (or the network inside an inference or compiled wrapper) normalises its input images
     itself with :class:`las2.models.las2.ImageNormalizer`, and so takes uint8 images as they are."""
     from las2.models.las2 import ImageNormalizer
+    from las2.models.records import wrapped_model
 
-    for _ in range(3):  # CompiledModel → InferenceModel → network
-        if model is None:
-            return False
+    while model is not None:  # CompiledModel → InferenceModel → network
         if isinstance(getattr(model, "normalize", None), ImageNormalizer):
             return True
-        model = getattr(model, "model", None)
+        model = wrapped_model(model)
     return False
 
 

@@ -87,36 +87,6 @@ def _pack_conv_transpose(weight: Tensor, input_size: list[int], geometry: tuple)
     )
 
 
-class PackedWeight:
-    """oneDNN's blocked copy of one weight for a fused primitive, made on the first call and then reused, beside
-    the plain weight (the strip attention's vertical convolutions, whose plain weights stay buffers; the
-    convolution modules keep a single copy, see :class:`_BlockedWeightConv`).
-
-    The copy is made for the first input's size (any other size still runs: oneDNN then reorders as before)
-    and remade when the weight changes (another tensor, dtype or in-place version). Not copied by
-    ``copy.deepcopy`` (a copy packs its own weight on first use).
-    """
-
-    def __init__(self, pack: Callable[[Tensor, list[int]], Tensor]) -> None:
-        self.pack = pack
-        self._cache: tuple[Tensor, int | None, Tensor] | None = None  # (weight, its version, blocked copy)
-
-    def get(self, weight: Tensor, input_size: list[int] | torch.Size) -> Tensor:
-        """The blocked copy of ``weight`` (packed for ``input_size`` on first use)."""
-        version = None if weight.is_inference() else weight._version  # inference tensors have no version
-        cached = self._cache
-        if cached is None or cached[0] is not weight or cached[1] != version:
-            cached = (weight, version, self.pack(weight, list(input_size)))
-            self._cache = cached
-        return cached[2]
-
-    def __deepcopy__(self, memo: dict) -> PackedWeight:
-        return PackedWeight(self.pack)
-
-    def __getstate__(self) -> dict:
-        return {"pack": self.pack, "_cache": None}
-
-
 def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor, int]:
     """(PConv weight c×c×3×3, W1 hidden×dim, b1 hidden, W2 dim×hidden, c) of a trained FasterNet block, with
     its BatchNorm folded into W1 and b1 (input order of W1: [PConv(x₁), x₂])."""
@@ -312,12 +282,7 @@ class OneDNNStripAttention(nn.Module):
         super().__init__()
         self.conv0 = attention.conv0
         self.horizontal = nn.ModuleList([getattr(attention, f"conv{i}_1") for i in range(3)])
-        verticals = [getattr(attention, f"conv{i}_2") for i in range(3)]
-        self.vertical_padding = [list(v.padding) for v in verticals]
-        self.groups = int(verticals[0].groups)
-        for i, v in enumerate(verticals):
-            self.register_buffer(f"vertical{i}_weight", v.weight.detach().contiguous())  # plain layout
-            self.register_buffer(f"vertical{i}_bias", v.bias.detach().clone())
+        self.vertical = nn.ModuleList([ConvAct(getattr(attention, f"conv{i}_2")) for i in range(3)])
         conv3 = attention.conv3
         if isinstance(conv3, GemmConv1x1):
             weight, bias = conv3.weight_t.detach().t(), conv3.bias
@@ -326,30 +291,17 @@ class OneDNNStripAttention(nn.Module):
         self.register_buffer("gate_weight", weight.contiguous())  # C_out × C_in
         self.register_buffer("gate_bias", bias.detach().clone())
         self.fused = onednn_fusion_available()
-        self.vertical_packed = [
-            PackedWeight(partial(_pack_conv, geometry=(padding, [1, 1], [1, 1], self.groups)))
-            for padding in self.vertical_padding
-        ]
-
-    def _vertical(self, index: int, packed_for: torch.Size | None = None) -> tuple:
-        """(weight, bias, padding, stride, dilation, groups) of vertical strip ``index``; the weight blocked for
-        oneDNN when ``packed_for`` (the input size) is given."""
-        weight = getattr(self, f"vertical{index}_weight")
-        if packed_for is not None:
-            weight = self.vertical_packed[index].get(weight, packed_for)
-        bias = getattr(self, f"vertical{index}_bias")
-        return weight, bias, self.vertical_padding[index], [1, 1], [1, 1], self.groups
 
     def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
         a = self.conv0(guide)
         # each horizontal strip is computed just before its vertical convolution: one strip map alive at a time
-        horizontal = self.horizontal
+        horizontal, vertical = self.horizontal, self.vertical
         if self.fused and _onednn_ready(a, self.gate_weight):
             binary = torch.ops.mkldnn._convolution_pointwise.binary
-            total = binary(horizontal[0](a), a, *self._vertical(0, a.shape), "add", None, None, [], "")
+            total = binary(horizontal[0](a), a, *vertical[0].fused_args(a), "add", None, None, [], "")
             for index in (1, 2):
                 torch.ops.mkldnn._convolution_pointwise_.binary(
-                    total, horizontal[index](a), *self._vertical(index, a.shape), "add", None, None, [], ""
+                    total, horizontal[index](a), *vertical[index].fused_args(a), "add", None, None, [], ""
                 )
             b, _, h, w = total.shape
             rows = torch.ops.mkldnn._linear_pointwise.binary(
@@ -357,10 +309,8 @@ class OneDNNStripAttention(nn.Module):
             )
             return from_rows(rows, b, h, w)
         total = a
-        for index, conv in enumerate(horizontal):
-            weight, bias, padding, stride, dilation, groups = self._vertical(index)
-            vertical = F.conv2d(conv(a), weight.to(a.dtype), bias.to(a.dtype), stride, padding, dilation, groups)
-            total = total + vertical
+        for strip, conv in zip(horizontal, vertical, strict=True):
+            total = total + conv(strip(a))
         b, _, h, w = total.shape
         gate = F.linear(as_rows(total), self.gate_weight.to(a.dtype), self.gate_bias.to(a.dtype))
         return from_rows(gate * as_rows(cost), b, h, w)
@@ -496,16 +446,22 @@ class ConvAct(_BlockedWeightConv):
         self.fused = fused_conv_available()
         self._init_blocked(partial(_pack_conv, geometry=(self.padding, self.stride, self.dilation, self.groups)))
 
+    def fused_args(self, x: Tensor) -> tuple:
+        """(blocked weight, bias, padding, stride, dilation, groups): the convolution's arguments to a oneDNN
+        ``_convolution_pointwise`` call on ``x`` (for callers that fuse other epilogues)."""
+        bias = None if self.bias is None else self.bias.to(x.dtype)
+        return self.blocked_weight(x.shape), bias, self.padding, self.stride, self.dilation, self.groups
+
     def forward(self, x: Tensor, add: Tensor | None = None) -> Tensor:
         """act(conv(x) + add); ``add`` (optional) has the output's shape."""
-        bias = None if self.bias is None else self.bias.to(x.dtype)
         if self.fused and _onednn_ready(x, self.weight) and (add is None or self.act == "relu"):
-            args = (self.blocked_weight(x.shape), bias, self.padding, self.stride, self.dilation, self.groups)
+            args = self.fused_args(x)
             if add is None:
                 return torch.ops.mkldnn._convolution_pointwise(x, *args, self.act, self.scalars, "")
             # oneDNN fuses add then ReLU (other activations after an add are not fused)
             return torch.ops.mkldnn._convolution_pointwise.binary(x, add, *args, "add", None, "relu", [], "")
         weight = self.plain_weight().to(x.dtype)
+        bias = None if self.bias is None else self.bias.to(x.dtype)
         y = F.conv2d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
         if add is not None:
             y = y + add

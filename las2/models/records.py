@@ -103,6 +103,13 @@ def record_of(model: Any) -> ModelRecord | None:
     return None
 
 
+def wrapped_model(model: Any) -> Any | None:
+    """The model inside a wrapper (``model`` of the inference copy of :mod:`las2.deploy.inference` or of a
+    compiled model, ``module`` of DDP, ``_orig_mod`` of torch.compile), or None."""
+    inner = getattr(model, "module", None) or getattr(model, "_orig_mod", None) or getattr(model, "model", None)
+    return inner if inner is not model else None
+
+
 def is_iterative(model: Any, default: bool | None = False) -> bool | None:
     """Whether ``model`` refines over iterations (takes ``iters``): the one answer for API, export and training.
 
@@ -117,8 +124,8 @@ def is_iterative(model: Any, default: bool | None = False) -> bool | None:
     record = record_of(model)
     if record is not None:
         return record.iterative
-    inner = getattr(model, "module", None) or getattr(model, "_orig_mod", None) or getattr(model, "model", None)
-    if inner is not None and inner is not model:
+    inner = wrapped_model(model)
+    if inner is not None:
         return is_iterative(inner, default)
     target = getattr(model, "infer", None) or getattr(model, "forward", None)
     if callable(target):
