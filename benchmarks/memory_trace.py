@@ -10,11 +10,16 @@ after ``import torch``:
 - ``large_allocations``: with ``--by-op``, one profiled forward's allocations of at least 1 MB, grouped by the
   innermost operator that made them (``torch.profiler`` memory events).
 
+``--predict`` runs ``StereoMatcher.predict`` on uint8 arrays (disparity and confidence) instead of the bare
+model; ``--bound-heap`` bounds glibc's heap as ``las2 predict``, ``demo`` and ``eval`` do
+(:func:`las2.deploy.runtime.bound_heap`, with :func:`~las2.deploy.runtime.compact_heap` around the first run).
+
 The difference between the heap and the bytes in use is fragmentation. Allocator settings such as
 ``GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576`` or ``MKL_DISABLE_FAST_MM=1`` can be tried from the
 environment::
 
     python benchmarks/memory_trace.py --model las2-s --precision bf16 --by-op
+    python benchmarks/memory_trace.py --precision bf16 --predict --runs 4 --bound-heap
     GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576 python benchmarks/memory_trace.py --precision bf16
 
 Prints one JSON object. Linux with glibc only.
@@ -25,6 +30,7 @@ from __future__ import annotations
 import argparse
 import bisect
 import collections
+import contextlib
 import ctypes
 import json
 import threading
@@ -98,6 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--runs", type=int, default=2, help="forwards (the first one included)")
     parser.add_argument("--by-op", action="store_true", help="also list one forward's allocations ≥ 1 MB by operator")
+    parser.add_argument(
+        "--predict",
+        action="store_true",
+        help="run StereoMatcher.predict on uint8 H×W×3 arrays (disparity and confidence) instead of the bare model",
+    )
+    parser.add_argument(
+        "--bound-heap",
+        action="store_true",
+        help="as las2 predict/demo/eval do: bound_heap() after building, compact_heap() around the first run",
+    )
     args = parser.parse_args(argv)
 
     libc = _libc()
@@ -109,16 +125,31 @@ def main(argv: list[str] | None = None) -> int:
 
     import las2
     from las2.deploy.inference import optimize_for_inference
+    from las2.deploy.runtime import bound_heap, compact_heap
 
     torch.set_num_threads(args.threads)
-    model = las2.create_model(args.model, weights=args.weights).eval()
-    if not args.no_optimize:
-        model = optimize_for_inference(
-            model, inplace=True, precision=args.precision, onednn_fusion=not args.no_onednn_fusion
-        )
     h, w = args.size
-    left = torch.rand(1, 3, h, w) * 255
-    right = torch.rand(1, 3, h, w) * 255
+    if args.predict:
+        import numpy as np
+
+        if args.no_onednn_fusion:
+            raise SystemExit("--no-onednn-fusion applies to the bare model, not to --predict")
+        matcher = las2.StereoMatcher(
+            args.model, weights=args.weights, optimize=not args.no_optimize, precision=args.precision
+        )
+        rng = np.random.default_rng(0)
+        left_rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        right_rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    else:
+        model = las2.create_model(args.model, weights=args.weights).eval()
+        if not args.no_optimize:
+            model = optimize_for_inference(
+                model, inplace=True, precision=args.precision, onednn_fusion=not args.no_onednn_fusion
+            )
+        left = torch.rand(1, 3, h, w) * 255
+        right = torch.rand(1, 3, h, w) * 255
+    if args.bound_heap and not bound_heap():
+        raise SystemExit("--bound-heap: bound_heap() changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     peak = {"in_use": 0.0, "heap": 0.0}
     done = threading.Event()
 
@@ -130,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.0005)
 
     def run() -> None:
+        if args.predict:
+            matcher.predict(left_rgb, right_rgb)  # compacts its own first call when the heap is bound
+            return
         with torch.inference_mode():
             if args.no_optimize:
                 model(left, right, test_mode=True)
@@ -138,8 +172,9 @@ def main(argv: list[str] | None = None) -> int:
 
     sampler = threading.Thread(target=poll, daemon=True)
     sampler.start()
-    for _ in range(args.runs):
-        run()
+    for i in range(args.runs):
+        with compact_heap() if i == 0 and not args.predict else contextlib.nullcontext():
+            run()
     done.set()
     sampler.join()
     info = libc.mallinfo2()
@@ -147,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         "model": args.model,
         "precision": args.precision,
         "optimized": not args.no_optimize,
+        "predict": args.predict,
+        "bound_heap": args.bound_heap,
         "onednn_fusion": not args.no_onednn_fusion,
         "size": [h, w],
         "threads": args.threads,

@@ -95,6 +95,7 @@ class StereoMatcher:
         self.model: Any = None
         self._compiled: Any = None  # the compiled runner of self.model (compile=True)
         self._lock = threading.Lock()  # one model call at a time (see the class docstring)
+        self._shapes_run: set[tuple[int, ...]] = set()  # padded input shapes the model has run at
         if isinstance(model, torch.nn.Module):
             self.model_name = type(model).__name__
             self.model = model
@@ -220,7 +221,7 @@ class StereoMatcher:
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
         runner = self._compiled if self._compiled is not None else self.model
-        with self._lock, torch.inference_mode(), _autocast(self.device, self.amp):
+        with self._lock, torch.inference_mode(), _autocast(self.device, self.amp), self._first_call_heap(left.shape):
             if hasattr(self.model, "infer"):
                 disparity, confidence = runner.infer(left, right, **kwargs)
             else:
@@ -231,6 +232,19 @@ class StereoMatcher:
         return [
             StereoPrediction(disparity[i], None if confidence is None else confidence[i]) for i in range(len(pairs))
         ]
+
+    def _first_call_heap(self, input_shape: tuple[int, ...]) -> Any:
+        """:func:`las2.deploy.runtime.compact_heap` for the first CPU call at each (padded) input shape, the
+        call that creates oneDNN's primitives and packed weights; a no-op unless the process bounded its heap
+        (:func:`las2.deploy.runtime.bound_heap`). Called under the lock."""
+        import contextlib
+
+        from las2.deploy.runtime import compact_heap
+
+        if self.device != "cpu" or tuple(input_shape) in self._shapes_run:
+            return contextlib.nullcontext()
+        self._shapes_run.add(tuple(input_shape))
+        return compact_heap()
 
 
 def _batch_tensor(images: list[np.ndarray], as_float: bool) -> Any:

@@ -203,3 +203,37 @@ def test_uint8_views_reach_the_network_as_uint8(matcher, pair) -> None:
 
     plain = las2.StereoMatcher(Plain(), weights=None, optimize=False)
     assert plain.predict(left, right).disparity.shape == left.shape[:2]
+
+
+def test_first_call_at_each_size_compacts_the_heap(pair, monkeypatch) -> None:
+    """The first CPU call at each padded input size (the one that creates oneDNN's lasting state) runs inside
+    ``compact_heap``; later calls at that size do not."""
+    import contextlib
+
+    import las2.deploy.runtime as runtime
+
+    entered: list[int] = []
+
+    @contextlib.contextmanager
+    def recording_compact_heap():
+        entered.append(1)
+        yield
+
+    monkeypatch.setattr(runtime, "compact_heap", recording_compact_heap)
+    matcher = las2.StereoMatcher(PlainDisparity(), weights=None, optimize=False)
+    left, right = pair
+    matcher.predict(left, right)
+    matcher.predict(left, right)
+    assert len(entered) == 1
+    matcher.predict(left[:40], right[:40])  # 40 rows pad to 64: a new size
+    matcher.predict(left[:60], right[:60])  # 60 rows pad to 64 as well
+    assert len(entered) == 2
+    matcher.predict_batch([left, left], [right, right])  # batch of two: a new input shape
+    assert len(entered) == 3
+
+
+class PlainDisparity(torch.nn.Module):
+    """A constant-zero 'disparity' network: enough for the matcher's bookkeeping."""
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, test_mode: bool = True) -> torch.Tensor:
+        return left[:, :1].float() * 0

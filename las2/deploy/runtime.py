@@ -10,12 +10,15 @@
 - :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
   the CPU on Ampere and newer GPUs.
 - :func:`bound_heap`: glibc allocator thresholds for inference processes (``las2 predict``, ``demo`` and
-  ``eval`` set them for the feed-forward models): less resident memory at no measured speed cost.
+  ``eval`` set them for the feed-forward models): less resident memory at no measured speed cost;
+  :func:`compact_heap` lowers the mmap threshold for a call that creates lasting state (the first inference
+  at a size) in such a process.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 from las2.errors import InputError
@@ -154,6 +157,10 @@ HEAP_MMAP_THRESHOLD = 4 << 20
 """Bytes from which :func:`bound_heap` has glibc map blocks on their own (returned to the system when freed)."""
 HEAP_TRIM_THRESHOLD = 64 << 20
 """Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back."""
+HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
+"""Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
+_bounded_heap: tuple[Any, int] | None = None  # (mallopt, mmap threshold) once bound_heap() has set it
 
 
 def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = HEAP_TRIM_THRESHOLD) -> bool:
@@ -161,16 +168,17 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     bytes are mapped on their own and go back to the system when freed, and free memory at the heap's top
     above ``trim_threshold`` is returned.
 
-    By default glibc raises its mmap threshold to the size of the largest block freed so far (up to 32 MB), so
-    the multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak
-    resident. Measured on two Sapphire Rapids cores, ``StereoMatcher("las2-s").predict`` at 384×1248, peak RSS
-    above ``import torch``: bf16 162–168 → 153–158 MB, fp32 218–231 → 188–197 MB, at the same latency
-    (LAS2-M bf16: no change either way). Not for LAS2-H: its iterations allocate many large blocks anew,
-    each then mapped and faulted in again (10–20 % slower, for 7–38 MB less). Process-wide: call it once, early,
-    in a process that runs inference (``las2 predict``, ``las2 demo`` and ``las2 eval`` do for S/M/L on the
-    CPU, :func:`las2.commands.common.bound_heap_for`). Returns False and changes nothing where the C
-    library is not glibc or the environment already sets allocator options (``MALLOC_*`` or a ``malloc``
-    entry in ``GLIBC_TUNABLES``): the user's settings win.
+    By default glibc raises its mmap threshold to the size of the largest block freed so far (up to 32 MB), so the
+    multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak resident.
+    Measured on two Sapphire Rapids cores, ``StereoMatcher("las2-s").predict`` at 384×1248, peak RSS above ``import
+    torch``: bf16 162–168 → 153–158 MB, fp32 218–231 → 188–197 MB, at the same latency (LAS2-M bf16: no change
+    either way); with :func:`compact_heap` around the first call, which :class:`las2.StereoMatcher` adds in a
+    bounded process, 114–125 and 154–161 MB. Not for LAS2-H: its iterations allocate many large blocks anew, each
+    then mapped and faulted in again (10–20 % slower, for 7–38 MB less). Process-wide: call it once, early, in a
+    process that runs inference (``las2 predict``, ``las2 demo`` and ``las2 eval`` do for S/M/L on the CPU,
+    :func:`las2.commands.common.bound_heap_for`). Returns False and changes nothing where the C library is not glibc
+    or the environment already sets allocator options (``MALLOC_*`` or a ``malloc`` entry in ``GLIBC_TUNABLES``):
+    the user's settings win.
     """
     import ctypes
     import os
@@ -186,5 +194,37 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
         mallopt = libc.mallopt
     except (OSError, AttributeError):
         return False
-    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
-    return bool(mallopt(m_mmap_threshold, int(mmap_threshold))) and bool(mallopt(m_trim_threshold, int(trim_threshold)))
+    if not (mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold)) and mallopt(_M_TRIM_THRESHOLD, int(trim_threshold))):
+        return False
+    global _bounded_heap
+    _bounded_heap = (mallopt, int(mmap_threshold))
+    return True
+
+
+@contextlib.contextmanager
+def compact_heap(mmap_threshold: int = HEAP_COMPACT_MMAP_THRESHOLD) -> Iterator[None]:
+    """Lower glibc's mmap threshold to ``mmap_threshold`` bytes for the block inside, in a process whose heap
+    :func:`bound_heap` bounded (elsewhere: nothing changes).
+
+    For a call that creates long-lived state while it allocates and frees large intermediates: the first
+    inference at an input size, when oneDNN generates and caches its primitives and packs weights. Without
+    it those small lasting objects land between the intermediates' freed blocks and hold the whole span
+    resident afterwards; inside it, intermediates from ``mmap_threshold`` up are mapped on their own and
+    unmapped when freed, so the lasting objects pack at the bottom of the heap. Later calls of the same size
+    create nothing new and run with the bound threshold (a lower one throughout costs page faults on every
+    call). :class:`las2.StereoMatcher` uses it for its first CPU call at each size. Measured on two Sapphire
+    Rapids cores, ``StereoMatcher.predict`` at 384×1248 in a bounded process, peak RSS above ``import torch``
+    without → with it: LAS2-S bf16 153–158 → 114–125 MB, fp32 188–197 → 154–161 MB (four calls), LAS2-M bf16
+    168–176 → 126–148 MB (four to six calls); the first call takes 50–100 ms longer, later calls are unchanged.
+    Process-wide while inside (other threads' allocations are mapped too).
+    """
+    bounded = _bounded_heap
+    if bounded is None:
+        yield
+        return
+    mallopt, bound = bounded
+    mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), bound))
+    try:
+        yield
+    finally:
+        mallopt(_M_MMAP_THRESHOLD, bound)

@@ -7,6 +7,8 @@ max ≤ 8 px (disparities there average 89 px), and requires finite float32 outp
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 
@@ -99,6 +101,44 @@ def test_bound_heap_sets_glibc_thresholds_unless_the_environment_does():
     assert run("1", {}) == ["True", "True"]  # bounded: mapped on its own (and returned when freed)
     assert run("1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "False"]  # the user's environment wins
     assert run("1", {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
+
+
+@pytest.mark.skipif(not _glibc(), reason="compact_heap sets glibc allocator options; this C library is not glibc")
+def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
+    """In a fresh interpreter that called ``bound_heap()``, a 3 MB block (below the 4 MB bound) is mapped on its
+    own inside ``compact_heap()`` and comes from the heap after it: the bound holds again. In a process that did
+    not bound its heap, ``compact_heap`` leaves glibc's own (dynamic) threshold alone: raised to 16 MB by a
+    freed block, it serves the 3 MB block from the heap inside too."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import ctypes, sys\n"
+        "from las2.deploy.runtime import bound_heap, compact_heap\n"
+        "class Info(ctypes.Structure):\n"
+        "    _fields_ = [(n, ctypes.c_size_t) for n in 'arena ordblks smblks hblks hblkhd usmblks fsmblks "
+        "uordblks fordblks keepcost'.split()]\n"
+        "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p; libc.free.argtypes = [ctypes.c_void_p]\n"
+        "libc.mallinfo2.restype = Info\n"
+        "def mapped(size):\n"
+        "    before = libc.mallinfo2().hblkhd; p = libc.malloc(size); grew = libc.mallinfo2().hblkhd - before\n"
+        "    libc.free(p); return grew >= size\n"
+        "if sys.argv[1] == '1':\n"
+        "    bound_heap()\n"
+        "else:\n"
+        "    libc.free(libc.malloc(16 << 20))  # glibc raises its threshold to 16 MB\n"
+        "with compact_heap():\n"
+        "    inside = mapped(3 << 20)\n"
+        "print(inside, mapped(3 << 20))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+
+    def run(flag: str) -> list[str]:
+        done = subprocess.run([sys.executable, "-c", probe, flag], env=env, capture_output=True, text=True, check=True)
+        return done.stdout.split()
+
+    assert run("1") == ["True", "False"]
+    assert run("0") == ["False", "False"]
 
 
 def test_bound_heap_for_feed_forward_cpu_matchers_only(monkeypatch):
