@@ -17,6 +17,8 @@ row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, with
 - :class:`ReplicatePadConv`: a replicate-padded convolution as pad + convolution, both channels-last.
 - :class:`FastInstanceNorm`: instance normalisation of channels-last maps (batch statistics for one image,
   column reductions over the pixel rows for several), keeping the memory format of its input.
+- :class:`OneDNNImageNormalizer`: the input normaliser, uint8 → bfloat16 in one oneDNN call (the bfloat16 fast
+  path).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.deploy.fuse import fold_conv_bn
+from las2.models.las2 import ImageNormalizer
 
 
 def as_rows(x: Tensor) -> Tensor:
@@ -109,6 +112,14 @@ def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor,
 # drops by the rest of the hidden map, and the heap fragments less (LAS2-S bf16 peak RSS 165–180 → 141–161 MB),
 # at the same speed (each chunk is written and read back while it is in cache).
 HIDDEN_CHUNK_ELEMENTS = 1 << 20
+
+# The bf16 oneDNN blocks (:class:`OneDNNFasterNetBlock`) take larger chunks (8 MB in bf16): their chunks are
+# separate primitive calls whose outputs are copied into the block's output, and with 1 << 20 elements that cost
+# LAS2-S 5 % (bf16 at 384×1248 on two Sapphire Rapids cores, one process alternating: 129.5 ms median with
+# 1 << 20, 123.2 with 4 << 20, 122.1 unchunked), while the peak RSS of ``StereoMatcher.predict`` in a bounded
+# process stays at 117–126 MB (117–119 with 1 << 20, 122–127 unchunked). Only the 1/4-resolution
+# cost-aggregation blocks (29952×192 hidden values at 384×1248) are split there; larger images split more.
+ONEDNN_HIDDEN_CHUNK_ELEMENTS = 4 << 20
 
 # Temporaries smaller than this (elements) are allocated normally: the allocator serves them from its own
 # free lists without page faults, and a fresh buffer measured as fast or faster.
@@ -230,7 +241,7 @@ class OneDNNFasterNetBlock(nn.Module):
     activations (None: all at once). Input and output B×dim×H×W (output channels-last).
     """
 
-    def __init__(self, block: nn.Module, chunk_elements: int | None = HIDDEN_CHUNK_ELEMENTS) -> None:
+    def __init__(self, block: nn.Module, chunk_elements: int | None = ONEDNN_HIDDEN_CHUNK_ELEMENTS) -> None:
         super().__init__()
         self.chunk_elements = chunk_elements
         pconv_weight, w1, b1, w2, self.dim_conv = fasternet_weights(block)
@@ -617,3 +628,74 @@ class FastInstanceNorm(nn.Module):
         var = torch.mean(centred * centred, dim=1, keepdim=True)
         centred.mul_(torch.rsqrt(var + self.eps))
         return centred.view(b, h, w, c).permute(0, 3, 1, 2)
+
+
+def onednn_normalize_available() -> bool:
+    """Whether this torch build has oneDNN's quantised convolution (``torch.ops.onednn.qconv2d_pointwise``), which
+    :class:`OneDNNImageNormalizer` runs."""
+    onednn = getattr(torch.ops, "onednn", None)
+    return (
+        torch.backends.mkldnn.is_available()
+        and hasattr(onednn, "qconv2d_pointwise")
+        and hasattr(onednn, "qconv_prepack")
+    )
+
+
+def normalize_uint8_onednn(image: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """(image / 255 − mean) / std of a uint8 image as one oneDNN call, written as channels-last bfloat16.
+
+    A depthwise 1×1 convolution over the 3 channels in oneDNN's quantised form: the uint8 pixels (scale 1,
+    zero point 0) times an int8 weight of 1 whose per-channel scale is 1 / (255 · std), plus the float32 bias
+    −mean / std; oneDNN computes that in float32 and rounds once to bfloat16. Equal to
+    :func:`las2.models.las2.normalize_image` with ``dtype=torch.bfloat16`` except where oneDNN's fused
+    multiply-add rounds differently from torch's multiply then add, which shows only at values that nearly
+    cancel (one bfloat16 step, ~4e-6; one of the 768 channel values with the bf16 model's statistics, none
+    with the exact ImageNet ones; tested). It needs no float32 copy of the image: in LAS2-S at 384×1248 on two
+    Sapphire Rapids cores the two views' normalisation takes 3.3 instead of 5.9 ms.
+
+    Args:
+        image: B×3×H×W uint8 RGB (0..255), any memory format (channels-last input is read without a reorder).
+        mean, std: 1×3×1×1 per-channel ImageNet statistics (of 0..1 images).
+    Returns:
+        B×3×H×W bfloat16, channels-last.
+    """
+    scale = (1.0 / (255.0 * std.float())).view(3)
+    shift = (-mean.float() / std.float()).view(3)
+    ones = torch.ones(3, 1, 1, 1, dtype=torch.int8)
+    stride, padding, dilation = [1, 1], [0, 0], [1, 1]
+    weight = torch.ops.onednn.qconv_prepack(ones, scale, 1.0, 0, stride, padding, dilation, 3, None)
+    zero_points = torch.zeros(3, dtype=torch.int64)
+    return torch.ops.onednn.qconv2d_pointwise(
+        image, 1.0, 0, weight, scale, zero_points, shift, stride, padding, dilation, 3, 1.0, 0, torch.bfloat16,
+        "none", [], "",
+    )  # fmt: skip
+
+
+class OneDNNImageNormalizer(ImageNormalizer):
+    """:class:`las2.models.las2.ImageNormalizer` whose fused uint8 → bfloat16 form is
+    :func:`normalize_uint8_onednn` (one pass, no float32 copy). Any other input (float images,
+    float32 output, gradients, autocast, another device) takes the normaliser's own forms. Built from a
+    normaliser (its settings are kept)."""
+
+    def __init__(self, normalizer: ImageNormalizer) -> None:
+        super().__init__()
+        self.image_mean.copy_(normalizer.image_mean)
+        self.image_std.copy_(normalizer.image_std)
+        self.fused = normalizer.fused
+        self.output_dtype = normalizer.output_dtype
+        self.channels_last = normalizer.channels_last
+        self.to(normalizer.image_mean.device)
+
+    def forward(self, image: Tensor) -> Tensor:
+        if (
+            self.fused
+            and image.dtype == torch.uint8
+            and self.output_dtype == torch.bfloat16
+            and image.device.type == "cpu"
+            and image.shape[1] == 3
+            and not torch.is_grad_enabled()
+            and not torch.is_autocast_enabled("cpu")
+        ):
+            out = normalize_uint8_onednn(image, self.image_mean, self.image_std)
+            return out if self.channels_last else out.contiguous()
+        return super().forward(image)

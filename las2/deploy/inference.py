@@ -62,13 +62,16 @@ from las2.deploy.blocks import (
     GemmConv1x1,
     GemmFasterNetBlock,
     OneDNNFasterNetBlock,
+    OneDNNImageNormalizer,
     OneDNNStripAttention,
     ReplicatePadConv,
     Workspace,
     is_pointwise,
     onednn_fusion_available,
+    onednn_normalize_available,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
+from las2.models.las2 import ImageNormalizer
 
 
 @dataclass(frozen=True)
@@ -372,10 +375,14 @@ def optimize_for_inference(
     # After the architecture's components (LAS2-H builds its own fused convolutions from its layers) and the
     # layout and dtype changes (the fused convolutions block their weights themselves, on their first call).
     counts["conv_activations"] = counts["strip_attentions"] = counts["transposed_convs"] = 0
-    counts["packed_convs"] = 0
+    counts["packed_convs"] = counts["onednn_normalizers"] = 0
     if _uses_onednn_fusion(options):
         counts["conv_activations"] = fuse_conv_activations(work)
         counts["transposed_convs"] = fuse_transposed_convs(work)
         counts["strip_attentions"] = _replace_modules(work, _is_strip_attention, OneDNNStripAttention)
         counts["packed_convs"] = pack_convolutions(work)  # after the blocks and attentions that hold convolutions
+        if onednn_normalize_available():  # after the components, which set the normaliser's output form
+            counts["onednn_normalizers"] = _replace_modules(
+                work, lambda m: type(m) is ImageNormalizer, OneDNNImageNormalizer
+            )
     return InferenceModel(work, options, counts).eval()

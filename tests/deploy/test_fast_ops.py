@@ -19,10 +19,12 @@ from las2.deploy.blocks import (
     GemmConv1x1,
     GemmFasterNetBlock,
     OneDNNFasterNetBlock,
+    OneDNNImageNormalizer,
     OneDNNStripAttention,
     Workspace,
     fused_conv_available,
     onednn_fusion_available,
+    onednn_normalize_available,
 )
 from las2.deploy.inference import (
     InferenceOptions,
@@ -319,3 +321,41 @@ def test_onednn_fusion_applies_to_bf16_only(precision, onednn, model_s):
     assert any(isinstance(m, nn.ConvTranspose2d) for m in fast.modules()) != fused
     assert (fast.counts["packed_convs"] > 0) == fused
     assert any(type(m) is nn.Conv2d for m in fast.modules()) != fused
+    normalizer = type(fast.model.normalize)
+    assert (normalizer is OneDNNImageNormalizer) == (fused and onednn_normalize_available())
+    assert fast.counts["onednn_normalizers"] == (1 if normalizer is OneDNNImageNormalizer else 0)
+
+
+@pytest.mark.skipif(not onednn_normalize_available(), reason="this torch build has no oneDNN quantised convolution")
+@pytest.mark.parametrize("rounded_statistics", [False, True], ids=["imagenet", "bf16-rounded"])
+def test_onednn_normalizer_matches_the_fused_normalizer(rounded_statistics):
+    """Every uint8 value in every channel: the one-call oneDNN normalisation equals ``normalize_image`` in
+    bf16, except where oneDNN's single rounding of x·scale + shift differs from torch's two (one bf16 step, at
+    values that nearly cancel); float images, float32 output and gradients take the normaliser's own path."""
+    from las2.deploy.blocks import normalize_uint8_onednn
+    from las2.models.las2 import ImageNormalizer, normalize_image
+
+    normalizer = ImageNormalizer()
+    if rounded_statistics:  # what the bf16 model holds after its cast
+        normalizer.image_mean.copy_(normalizer.image_mean.bfloat16().float())
+        normalizer.image_std.copy_(normalizer.image_std.bfloat16().float())
+    mean, std = normalizer.image_mean, normalizer.image_std
+    image = torch.arange(256, dtype=torch.uint8).view(1, 1, 8, 32).expand(2, 3, 8, 32).contiguous()
+    fast = normalize_uint8_onednn(image, mean, std)
+    expected = normalize_image(image, mean, std, torch.bfloat16, True)
+    assert fast.dtype == torch.bfloat16 and fast.is_contiguous(memory_format=CL)
+    assert (fast != expected).sum() <= 2 * 3  # at most one value per channel and image
+    torch.testing.assert_close(fast.float(), expected.float(), rtol=2**-8, atol=1e-5)
+    torch.testing.assert_close(normalize_uint8_onednn(image.contiguous(memory_format=CL), mean, std), fast)
+
+    normalizer.fused, normalizer.output_dtype, normalizer.channels_last = True, torch.bfloat16, True
+    module = OneDNNImageNormalizer(normalizer)
+    with torch.no_grad():
+        assert torch.equal(module(image), fast)
+        assert torch.equal(module(image.float()), normalizer(image.float()))  # float input: the fused path
+        module.channels_last = False
+        assert module(image).is_contiguous() and torch.equal(module(image), fast)
+        module.output_dtype = None
+        assert torch.equal(module(image), normalize_image(image, mean, std, torch.float32, False))  # float32
+    module.output_dtype = torch.bfloat16
+    assert torch.equal(module(image), normalizer(image))  # gradients enabled: the normaliser's path
