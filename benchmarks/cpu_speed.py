@@ -1,7 +1,8 @@
 """CPU latency of LAS2 inference: eager baseline vs each inference optimisation, and peak memory.
 
 Protocol: batch 1, fp32, 384×1248 (default), ``torch.set_num_threads(THREADS)`` (default 2), random 0–255
-inputs (the cost does not depend on image content), random weights. Every variant is warmed up, then timed in
+inputs (the cost does not depend on image content; ``--uint8``: as uint8 images, the form ``StereoMatcher`` and
+``las2 predict`` pass 8-bit images in), random weights. Every variant is warmed up, then timed in
 ``--rounds`` rounds of ``--runs`` runs; the rounds interleave the variants so that background load hits all of
 them alike. Reported: the median of the per-round medians and the overall minimum (ms).
 
@@ -111,6 +112,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "onnxruntime_own_ops": ("onnxruntime 2 threads, the model's own operations (graph_ops=False)", None),
 }
 ONNX_EXPORTER = "auto"  # set from --onnx-exporter
+UINT8_INPUTS = False  # set from --uint8
 DEFAULT_VARIANTS = [
     "eager",
     "inference_mode",
@@ -132,6 +134,8 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
 
     left = torch.rand(1, 3, height, width) * 255
     right = torch.rand(1, 3, height, width) * 255
+    if UINT8_INPUTS:  # what StereoMatcher and las2 predict pass for 8-bit images
+        left, right = left.to(torch.uint8), right.to(torch.uint8)
     if variant == "eager":
 
         def run_eager() -> Any:
@@ -167,7 +171,7 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
             graph_ops=variant == "onnxruntime",
         )
         session = OnnxMatcher(path, threads=threads)
-        left_np, right_np = left.numpy(), right.numpy()
+        left_np, right_np = left.float().numpy(), right.float().numpy()
         return lambda: session.run(left_np, right_np)
     from las2.deploy.inference import optimize_for_inference
 
@@ -325,13 +329,19 @@ def main(argv: list[str] | None = None) -> int:
         choices=("auto", "dynamo", "torchscript"),
         help="for the onnxruntime row",
     )
+    parser.add_argument(
+        "--uint8",
+        action="store_true",
+        help="uint8 input images, as StereoMatcher and las2 predict pass 8-bit images (ONNX: their float copies)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     parser.add_argument(
         "--weights", default="", help="--memory: load this checkpoint (give one model; default: random weights)"
     )
     args = parser.parse_args(argv)
-    global ONNX_EXPORTER
+    global ONNX_EXPORTER, UINT8_INPUTS
     ONNX_EXPORTER = args.onnx_exporter
+    UINT8_INPUTS = args.uint8
 
     import las2
 
