@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import contextlib
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -161,6 +162,8 @@ HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
 """Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
 _bounded_heap: tuple[Any, int] | None = None  # (mallopt, mmap threshold) once bound_heap() has set it
+_compact_lock = threading.Lock()
+_compact_depth = 0  # compact_heap blocks open now
 
 
 def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = HEAP_TRIM_THRESHOLD) -> bool:
@@ -216,15 +219,22 @@ def compact_heap(mmap_threshold: int = HEAP_COMPACT_MMAP_THRESHOLD) -> Iterator[
     Rapids cores, ``StereoMatcher.predict`` at 384×1248 in a bounded process, peak RSS above ``import torch``
     without → with it: LAS2-S bf16 153–158 → 114–125 MB, fp32 188–197 → 154–161 MB (four calls), LAS2-M bf16
     168–176 → 126–148 MB (four to six calls); the first call takes 50–100 ms longer, later calls are unchanged.
-    Process-wide while inside (other threads' allocations are mapped too).
+    Process-wide while inside (other threads' allocations are mapped too); overlapping blocks, nested or in
+    several threads, restore the bound when the last one ends.
     """
+    global _compact_depth
     bounded = _bounded_heap
     if bounded is None:
         yield
         return
     mallopt, bound = bounded
-    mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), bound))
+    with _compact_lock:  # overlapping blocks (nested, or in several threads): the bound returns after the last
+        _compact_depth += 1
+        mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), bound))
     try:
         yield
     finally:
-        mallopt(_M_MMAP_THRESHOLD, bound)
+        with _compact_lock:
+            _compact_depth -= 1
+            if _compact_depth == 0:
+                mallopt(_M_MMAP_THRESHOLD, bound)

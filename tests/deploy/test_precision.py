@@ -106,7 +106,8 @@ def test_bound_heap_sets_glibc_thresholds_unless_the_environment_does():
 @pytest.mark.skipif(not _glibc(), reason="compact_heap sets glibc allocator options; this C library is not glibc")
 def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
     """In a fresh interpreter that called ``bound_heap()``, a 3 MB block (below the 4 MB bound) is mapped on its
-    own inside ``compact_heap()`` and comes from the heap after it: the bound holds again. In a process that did
+    own inside ``compact_heap()``, also after a nested block has ended, and comes from the heap after the outer
+    block: the bound holds again. In a process that did
     not bound its heap, ``compact_heap`` leaves glibc's own (dynamic) threshold alone: raised to 16 MB by a
     freed block, it serves the 3 MB block from the heap inside too."""
     import subprocess
@@ -128,7 +129,9 @@ def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
         "else:\n"
         "    libc.free(libc.malloc(16 << 20))  # glibc raises its threshold to 16 MB\n"
         "with compact_heap():\n"
-        "    inside = mapped(3 << 20)\n"
+        "    with compact_heap():\n"
+        "        pass\n"
+        "    inside = mapped(3 << 20)  # after a nested block ended: still compact\n"
         "print(inside, mapped(3 << 20))\n"
     )
     env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
