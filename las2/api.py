@@ -156,7 +156,12 @@ class StereoMatcher:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
 
     def predict(
-        self, left: Any, right: Any, scale: float | None = None, max_disp: float | None = None
+        self,
+        left: Any,
+        right: Any,
+        scale: float | None = None,
+        max_disp: float | None = None,
+        confidence: bool = True,
     ) -> StereoPrediction:
         """Disparity and confidence for one rectified pair.
 
@@ -168,6 +173,9 @@ class StereoMatcher:
                 disparities exceed the model's range (:attr:`max_disparity`, 192 px for LAS2).
             max_disp: the largest disparity (px, at input resolution) expected in the scene; picks
                 ``scale = min(1, max_disparity / max_disp)``. Give ``scale`` or ``max_disp``, not both.
+            confidence: False skips the confidence map (``confidence`` is then None), which ``las2 predict``
+                does unless it writes ``conf``: LAS2-S bf16 on a KITTI-size pair on two Sapphire Rapids cores,
+                126–130 against 132 ms median per call.
         Returns:
             :class:`StereoPrediction` with ``disparity`` (float32 H×W, px of the input resolution) and
             ``confidence`` (float32 H×W in [0, 1], :func:`las2.models.confidence.confidence_map`): exp(−σ) of the
@@ -175,7 +183,7 @@ class StereoMatcher:
             where the matching cost has one sharp minimum, low where it is flat (textureless) or ambiguous
             (repetitive, occluded).
         """
-        return self.predict_batch([left], [right], scale=scale, max_disp=max_disp)[0]
+        return self.predict_batch([left], [right], scale=scale, max_disp=max_disp, confidence=confidence)[0]
 
     def predict_batch(
         self,
@@ -183,8 +191,11 @@ class StereoMatcher:
         rights: Sequence[Any],
         scale: float | None = None,
         max_disp: float | None = None,
+        confidence: bool = True,
     ) -> list[StereoPrediction]:
         """Predict several pairs of equal size in one forward pass (see :meth:`predict`)."""
+        from functools import partial
+
         from las2.scaling import resolve_scale
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)
@@ -199,19 +210,25 @@ class StereoMatcher:
             pairs.append((left_rgb, right_rgb))
         if any(p[0].shape != pairs[0][0].shape for p in pairs):
             raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
+        predict_pairs = partial(self._predict_pairs, confidence=bool(confidence))
         if factor != 1.0:
             from las2.scaling import run_scaled
 
-            return run_scaled(self._predict_pairs, pairs, factor)
-        return self._predict_pairs(pairs)
+            return run_scaled(predict_pairs, pairs, factor)
+        return predict_pairs(pairs)
 
-    def _predict_pairs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
+    def _predict_pairs(
+        self, pairs: list[tuple[np.ndarray, np.ndarray]], confidence: bool = True
+    ) -> list[StereoPrediction]:
         if self.backend is not None:
             with self._lock:
-                return [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
-        return self._predict_tensors(pairs)
+                results = [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
+            return results if confidence else [StereoPrediction(r.disparity, None) for r in results]
+        return self._predict_tensors(pairs, confidence)
 
-    def _predict_tensors(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[StereoPrediction]:
+    def _predict_tensors(
+        self, pairs: list[tuple[np.ndarray, np.ndarray]], confidence: bool = True
+    ) -> list[StereoPrediction]:
         import torch
 
         # uint8 views stay uint8 up to the network's normaliser (a quarter of the memory of float32 copies)
@@ -222,15 +239,16 @@ class StereoMatcher:
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
         runner = self._compiled if self._compiled is not None else self.model
         with self._lock, torch.inference_mode(), _autocast(self.device, self.amp), self._first_call_heap(left.shape):
-            if hasattr(self.model, "infer"):
-                disparity, confidence = runner.infer(left, right, **kwargs)
+            if confidence and hasattr(self.model, "infer"):
+                disparity, confidence_map = runner.infer(left, right, **kwargs)
             else:
-                disparity, confidence = runner(left, right, test_mode=True, **kwargs), None
+                disparity, confidence_map = runner(left, right, test_mode=True, **kwargs), None
         disparity = padder.unpad(disparity.float())[:, 0].cpu().numpy().astype(np.float32)
-        if confidence is not None:
-            confidence = padder.unpad(confidence.float())[:, 0].cpu().numpy().astype(np.float32)
+        if confidence_map is not None:
+            confidence_map = padder.unpad(confidence_map.float())[:, 0].cpu().numpy().astype(np.float32)
         return [
-            StereoPrediction(disparity[i], None if confidence is None else confidence[i]) for i in range(len(pairs))
+            StereoPrediction(disparity[i], None if confidence_map is None else confidence_map[i])
+            for i in range(len(pairs))
         ]
 
     def _first_call_heap(self, input_shape: tuple[int, ...]) -> Any:

@@ -15,7 +15,7 @@ class StereoPrediction:
     Attributes:
         disparity: float32 H×W, left-view disparity in pixels of the input resolution (x_right = x_left − d).
         confidence: float32 H×W in [0, 1] (see :meth:`las2.StereoMatcher.predict`), or None if the matcher has
-            none.
+            none or it was not asked for (``predict(..., confidence=False)``).
 
     Unpacks as ``disparity, confidence = prediction``.
     """

@@ -237,3 +237,24 @@ class PlainDisparity(torch.nn.Module):
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, test_mode: bool = True) -> torch.Tensor:
         return left[:, :1].float() * 0
+
+
+def test_predict_without_confidence_gives_the_same_disparity(matcher, pair) -> None:
+    """``confidence=False`` runs the disparity-only forward: the same disparity, no confidence map; also with
+    ``scale``, in batches and for the classical matcher."""
+    left, right = pair
+    full = matcher.predict(left, right)
+    bare = matcher.predict(left, right, confidence=False)
+    assert bare.confidence is None and full.confidence is not None
+    np.testing.assert_array_equal(bare.disparity, full.disparity)
+    scaled = matcher.predict(left, right, scale=0.5, confidence=False)
+    assert scaled.confidence is None
+    np.testing.assert_array_equal(scaled.disparity, matcher.predict(left, right, scale=0.5).disparity)
+    batch = matcher.predict_batch([left, left], [right, right], confidence=False)
+    assert [r.confidence for r in batch] == [None, None]
+    np.testing.assert_array_equal(batch[0].disparity, matcher.predict_batch([left, left], [right, right])[0].disparity)
+    sgbm = las2.StereoMatcher("sgbm")
+    assert sgbm.predict(left, right, confidence=False).confidence is None
+    np.testing.assert_array_equal(
+        sgbm.predict(left, right, confidence=False).disparity, sgbm.predict(left, right).disparity
+    )

@@ -146,8 +146,10 @@ def run(args: argparse.Namespace) -> int:
             intrinsics.check_image_size(*left_rgb.shape[:2], source=args.calib or "the camera options")
         return left_rgb, right_rgb
 
+    confidence = "conf" in kinds  # computed only when it is written
+
     def infer(pair):  # the calling thread, which owns the model
-        return matcher.predict(pair[0], pair[1], scale=args.scale, max_disp=args.max_disp)
+        return matcher.predict(pair[0], pair[1], scale=args.scale, max_disp=args.max_disp, confidence=confidence)
 
     def write(job, pair, result):  # writer thread
         if rig is not None:

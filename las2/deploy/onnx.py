@@ -425,22 +425,32 @@ class OnnxMatcher:
             )
         return top, bottom, left, right
 
-    def predict(self, left: Any, right: Any, scale: float | None = None, max_disp: float | None = None) -> Any:
-        """Disparity and confidence for one pair (inputs, ``scale`` and ``max_disp`` as for
-        :meth:`las2.StereoMatcher.predict`).
+    def predict(
+        self,
+        left: Any,
+        right: Any,
+        scale: float | None = None,
+        max_disp: float | None = None,
+        confidence: bool = True,
+    ) -> Any:
+        """Disparity and confidence for one pair (inputs, ``scale``, ``max_disp`` and ``confidence`` as for
+        :meth:`las2.StereoMatcher.predict`; the graph computes the confidence either way).
 
         Returns a :class:`las2.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
-        [0, 1]).
+        [0, 1], or None without ``confidence``).
         """
         from las2.image_input import check_pair, to_rgb
+        from las2.prediction import StereoPrediction
         from las2.scaling import resolve_scale, run_scaled
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)
         left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
         check_pair(left_rgb, right_rgb)
         if factor != 1.0:
-            return run_scaled(lambda pairs: [self._predict_rgb(*pairs[0])], [(left_rgb, right_rgb)], factor)[0]
-        return self._predict_rgb(left_rgb, right_rgb)
+            result = run_scaled(lambda pairs: [self._predict_rgb(*pairs[0])], [(left_rgb, right_rgb)], factor)[0]
+        else:
+            result = self._predict_rgb(left_rgb, right_rgb)
+        return result if confidence else StereoPrediction(result.disparity, None)
 
     def _predict_rgb(self, left_rgb: np.ndarray, right_rgb: np.ndarray) -> Any:
         from las2.prediction import StereoPrediction

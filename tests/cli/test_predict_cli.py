@@ -103,6 +103,30 @@ def test_directory_and_glob_inputs(tmp_path: Path) -> None:
     assert len(list((tmp_path / "o2").iterdir())) == 2
 
 
+@pytest.mark.parametrize("save, asked", [("npy", False), ("npy,conf", True)])
+def test_confidence_is_computed_only_when_written(save: str, asked: bool, tmp_path: Path, monkeypatch) -> None:
+    import las2
+
+    rng = np.random.default_rng(0)
+    for side in ("left", "right"):
+        Image.fromarray(rng.integers(0, 255, (40, 70, 3), dtype=np.uint8)).save(tmp_path / f"{side}.png")
+    seen: list[bool] = []
+    predict = las2.StereoMatcher.predict
+
+    def recording_predict(self, *args, confidence: bool = True, **kwargs):
+        seen.append(confidence)
+        return predict(self, *args, confidence=confidence, **kwargs)
+
+    monkeypatch.setattr(las2.StereoMatcher, "predict", recording_predict)
+    args = ["--model", "las2-s", "--weights", "random", "--device", "cpu", "--save", save]
+    assert (
+        main(["predict", str(tmp_path / "left.png"), str(tmp_path / "right.png"), "-o", str(tmp_path / "o"), *args])
+        == 0
+    )
+    assert seen == [asked]
+    assert (tmp_path / "o" / "left_conf.png").exists() == asked
+
+
 def _bad_inputs(tmp: Path) -> dict[str, tuple[list[str], str]]:
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (64, 96, 3), dtype=np.uint8)

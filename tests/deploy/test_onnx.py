@@ -53,6 +53,9 @@ def test_onnx_matcher_predict_matches_stereo_matcher(dynamic_graph, model_s):
     assert result.disparity.dtype == result.confidence.dtype == np.float32
     assert np.abs(result.disparity - expected.disparity).max() <= 1e-3
     assert np.abs(result.confidence - expected.confidence).max() <= 1e-4
+    bare = OnnxMatcher(dynamic_graph, threads=1).predict(left_hwc, right_hwc, confidence=False)
+    assert bare.confidence is None
+    np.testing.assert_array_equal(bare.disparity, result.disparity)
 
 
 def test_fixed_graph_pads_smaller_inputs_and_rejects_larger(model_s, tmp_path):
