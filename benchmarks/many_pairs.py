@@ -17,6 +17,8 @@ Usage::
     python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16
     python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16 --compile
     python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize --precision bf16
+    python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize --precision bf16 \
+        --bound-heap                                      # as las2 predict runs (bounded heap)
 """
 
 from __future__ import annotations
@@ -138,6 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reps", type=int, default=2)
     parser.add_argument("--predictions", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=20)
+    parser.add_argument(
+        "--bound-heap",
+        action="store_true",
+        help="bound glibc's heap as las2 predict does (las2.commands.common.bound_heap_for)",
+    )
     parser.add_argument("--json", default="", help="also write the result as JSON here")
     args = parser.parse_args(argv)
     left = Path(args.left or Path(args.root) / KITTI_PAIR[0])
@@ -154,6 +161,11 @@ def main(argv: list[str] | None = None) -> int:
         precision=args.precision,
         compile=args.compile,
     )
+    if args.bound_heap:
+        from las2.commands.common import bound_heap_for
+
+        if not bound_heap_for(matcher):
+            raise SystemExit("--bound-heap changed nothing (LAS2-H, not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     pair = (to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True))
     started = rss_mb()
     result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right, pair)
@@ -163,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         optimize=args.optimize,
         precision=args.precision,
         compile=args.compile,
+        bound_heap=args.bound_heap,
         threads=args.threads,
         size=list(pair[0].shape[:2]),
         rss_after_model_mb=started,
