@@ -158,6 +158,13 @@ HEAP_MMAP_THRESHOLD = 4 << 20
 """Bytes from which :func:`bound_heap` has glibc map blocks on their own (returned to the system when freed)."""
 HEAP_TRIM_THRESHOLD = 64 << 20
 """Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back."""
+HEAP_MMAP_THRESHOLD_ITERATIVE = 32 << 20
+"""The mmap threshold :func:`las2.commands.common.bound_heap_for` gives LAS2-H: glibc's largest adaptive one
+(what an unbounded process settles on), since H's iterations allocate many multi-megabyte blocks anew and mapping
+them from 4 MB up cost 10–20 %. Bounded at it, H runs at its unbounded speed and :func:`compact_heap` packs its
+first call: peak RSS of ``StereoMatcher("las2-h").predict`` at 375×1242 on two Sapphire Rapids cores, above
+``import torch``, bf16 491–539 → 427–437 MB, fp32 645–654 → 576 MB (random weights; the first call takes
+0.1–0.5 s longer)."""
 HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
 """Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
@@ -176,12 +183,12 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     Measured on two Sapphire Rapids cores, ``StereoMatcher("las2-s").predict`` at 384×1248, peak RSS above ``import
     torch``: bf16 162–168 → 153–158 MB, fp32 218–231 → 188–197 MB, at the same latency (LAS2-M bf16: no change
     either way); with :func:`compact_heap` around the first call, which :class:`las2.StereoMatcher` adds in a
-    bounded process, 114–125 and 154–161 MB. Not for LAS2-H: its iterations allocate many large blocks anew, each
-    then mapped and faulted in again (10–20 % slower, for 7–38 MB less). Process-wide: call it once, early, in a
-    process that runs inference (``las2 predict``, ``las2 demo`` and ``las2 eval`` do for S/M/L on the CPU,
-    :func:`las2.commands.common.bound_heap_for`). Returns False and changes nothing where the C library is not glibc
-    or the environment already sets allocator options (``MALLOC_*`` or a ``malloc`` entry in ``GLIBC_TUNABLES``):
-    the user's settings win.
+    bounded process, 114–125 and 154–161 MB. For LAS2-H, whose iterations allocate many large blocks anew, the 4 MB
+    threshold maps and faults them in again on every call (10–20 % slower): bound it at
+    :data:`HEAP_MMAP_THRESHOLD_ITERATIVE`. Process-wide: call it once, early, in a process that runs inference
+    (``las2 predict``, ``las2 demo`` and ``las2 eval`` do on the CPU, :func:`las2.commands.common.bound_heap_for`).
+    Returns False and changes nothing where the C library is not glibc or the environment already sets allocator
+    options (``MALLOC_*`` or a ``malloc`` entry in ``GLIBC_TUNABLES``): the user's settings win.
     """
     import ctypes
     import os

@@ -144,15 +144,17 @@ def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
     assert run("0") == ["False", "False"]
 
 
-def test_bound_heap_for_feed_forward_cpu_matchers_only(monkeypatch):
-    """The CLI bounds the heap for LAS2-S/M/L on the CPU, not for LAS2-H (slower with it) or SGBM."""
+def test_bound_heap_for_cpu_networks_with_a_higher_threshold_for_las2_h(monkeypatch):
+    """The CLI bounds the heap for LAS2 networks on the CPU: S/M/L at 4 MB, LAS2-H (slower with 4 MB) at glibc's
+    largest adaptive threshold; not for SGBM."""
     import las2
     import las2.deploy.runtime as runtime
     from las2.commands.common import bound_heap_for
 
-    calls: list[int] = []
-    monkeypatch.setattr(runtime, "bound_heap", lambda: calls.append(1) is None)
+    thresholds: list[int] = []
+    monkeypatch.setattr(runtime, "bound_heap", lambda mmap_threshold: thresholds.append(mmap_threshold) is None)
     assert bound_heap_for(las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False))
-    assert not bound_heap_for(las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False))
+    assert bound_heap_for(las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False))
     assert not bound_heap_for(las2.StereoMatcher("sgbm"))
-    assert calls == [1]
+    assert thresholds == [runtime.HEAP_MMAP_THRESHOLD, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE]
+    assert runtime.HEAP_MMAP_THRESHOLD_ITERATIVE == 32 << 20
