@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         from las2.commands.common import bound_heap_for
 
         if not bound_heap_for(matcher):
-            raise SystemExit("--bound-heap changed nothing (LAS2-H, not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
+            raise SystemExit("--bound-heap changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     pair = (to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True))
     started = rss_mb()
     result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right, pair)

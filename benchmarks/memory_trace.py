@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import las2
     from las2.deploy.inference import optimize_for_inference
-    from las2.deploy.runtime import HEAP_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD_ITERATIVE, bound_heap, compact_heap
+    from las2.deploy.runtime import bound_heap, compact_heap
 
     torch.set_num_threads(args.threads)
     h, w = args.size
@@ -149,10 +149,9 @@ def main(argv: list[str] | None = None) -> int:
         left = torch.rand(1, 3, h, w) * 255
         right = torch.rand(1, 3, h, w) * 255
     if args.bound_heap:
-        from las2.models.records import is_iterative
+        from las2.commands.common import heap_mmap_threshold_for
 
-        network = matcher.model if args.predict else model
-        threshold = HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(network) else HEAP_MMAP_THRESHOLD  # as the CLI
+        threshold = heap_mmap_threshold_for(matcher.model if args.predict else model)  # what the CLI sets
         if not bound_heap(mmap_threshold=threshold):
             raise SystemExit("--bound-heap: bound_heap() changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     peak = {"in_use": 0.0, "heap": 0.0}

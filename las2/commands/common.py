@@ -187,13 +187,21 @@ def bound_heap_for(matcher: Any) -> bool:
     384×1248: 153–168 → 114–125 MB peak at the same speed). LAS2-H, whose iterations allocate many large blocks
     anew, gets the higher :data:`~las2.deploy.runtime.HEAP_MMAP_THRESHOLD_ITERATIVE`. Not for SGBM or ONNX
     matchers. Returns whether the thresholds were set."""
-    from las2.deploy.runtime import HEAP_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD_ITERATIVE, bound_heap
-    from las2.models.records import is_iterative
+    from las2.deploy.runtime import bound_heap
 
     model = getattr(matcher, "model", None)
     if model is None or getattr(matcher, "device", None) != "cpu":
         return False
-    return bound_heap(mmap_threshold=HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_MMAP_THRESHOLD)
+    return bound_heap(mmap_threshold=heap_mmap_threshold_for(model))
+
+
+def heap_mmap_threshold_for(model: Any) -> int:
+    """The glibc mmap threshold :func:`bound_heap_for` sets for ``model`` (bytes): 4 MB, or
+    :data:`~las2.deploy.runtime.HEAP_MMAP_THRESHOLD_ITERATIVE` for LAS2-H (also inside wrappers)."""
+    from las2.deploy.runtime import HEAP_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD_ITERATIVE
+    from las2.models.records import is_iterative
+
+    return HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_MMAP_THRESHOLD
 
 
 def _expand(spec: str) -> list[Path]:

@@ -365,6 +365,14 @@ class _BlockedWeightConv(nn.Module):
 
     weight: Tensor
 
+    def _init_conv(self, conv: nn.Module, act: str, negative_slope: float) -> None:
+        """The activation and the geometry (padding, stride, dilation, groups) of the trained ``conv``."""
+        self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
+        self.padding = list(conv.padding)
+        self.stride = list(conv.stride)
+        self.dilation = list(conv.dilation)
+        self.groups = int(conv.groups)
+
     def _init_blocked(self, pack: Callable[[Tensor, list[int]], Tensor]) -> None:
         self._pack = pack
         self._blocked: Tensor | None = None
@@ -425,6 +433,10 @@ class _BlockedWeightConv(nn.Module):
         state["_blocked"] = state["_blocked_from"] = None
         return state
 
+    def extra_repr(self) -> str:
+        slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
+        return f"{self.weight_shape}, act={self.act}{slope}, fused={self.fused}"
+
 
 class ConvAct(_BlockedWeightConv):
     """act(conv(x)) for a trained ``nn.Conv2d`` (zero padding), ``act`` one of :data:`ACTIVATIONS`.
@@ -445,15 +457,11 @@ class ConvAct(_BlockedWeightConv):
         negative_slope: float = 0.01,
     ) -> None:
         super().__init__()
-        self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
+        self._init_conv(conv, act, negative_slope)
         w = (conv.weight if weight is None else weight).detach().clone()
         b = (conv.bias if bias is None else bias) if use_bias else None
         self.register_buffer("weight", w.contiguous())  # plain layout until the fused primitive blocks it
         self.register_buffer("bias", None if b is None else b.detach().clone())
-        self.padding = list(conv.padding)
-        self.stride = list(conv.stride)
-        self.dilation = list(conv.dilation)
-        self.groups = int(conv.groups)
         self.fused = fused_conv_available()
         self._init_blocked(partial(_pack_conv, geometry=(self.padding, self.stride, self.dilation, self.groups)))
 
@@ -478,32 +486,25 @@ class ConvAct(_BlockedWeightConv):
             y = y + add
         return _ACTIVATIONS[self.act](y, *self.scalars)
 
-    def extra_repr(self) -> str:
-        slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
-        return f"{self.weight_shape}, act={self.act}{slope}, fused={self.fused}"
-
 
 class ConvTransposeAct(_BlockedWeightConv):
     """act(conv_transpose(x)) for a trained ``nn.ConvTranspose2d`` (zero padding), ``act`` one of
     :data:`ACTIVATIONS` (``"none"``: the bare transposed convolution).
 
     On the CPU, outside autocast and for float32/bfloat16 input, this is one oneDNN deconvolution primitive with
-    the activation in its epilogue; otherwise ``F.conv_transpose2d`` then the activation. The weight stays in
-    ``nn.ConvTranspose2d``'s plain C_in×C_out/g×k×k layout. Input/output B×C×H×W (channels-last preferred).
+    the activation in its epilogue; otherwise ``F.conv_transpose2d`` then the activation. The weight is
+    ``nn.ConvTranspose2d``'s C_in×C_out/g×k×k, blocked for oneDNN on the first fused call (see the base class).
+    Input/output B×C×H×W (channels-last preferred).
     In bf16 at the LAS2-S sizes on two Sapphire Rapids cores the fused primitive took 0.6–1.0× the time of
     ``F.conv_transpose2d`` followed by the in-place activation.
     """
 
     def __init__(self, conv: nn.ConvTranspose2d, act: str = "none", negative_slope: float = 0.01) -> None:
         super().__init__()
-        self.act, self.scalars = _activation_args(type(self).__name__, conv, act, negative_slope)
+        self._init_conv(conv, act, negative_slope)
         self.register_buffer("weight", conv.weight.detach().clone().contiguous())  # C_in × C_out/g × k × k
         self.register_buffer("bias", None if conv.bias is None else conv.bias.detach().clone())
-        self.padding = list(conv.padding)
         self.output_padding = list(conv.output_padding)
-        self.stride = list(conv.stride)
-        self.dilation = list(conv.dilation)
-        self.groups = int(conv.groups)
         self.fused = fused_conv_available() and hasattr(torch.ops.mkldnn, "_convolution_transpose_pointwise")
         geometry = (self.padding, self.output_padding, self.stride, self.dilation, self.groups)
         self._init_blocked(partial(_pack_conv_transpose, geometry=geometry))
@@ -524,10 +525,6 @@ class ConvTransposeAct(_BlockedWeightConv):
             x, weight, bias, self.stride, self.padding, self.output_padding, self.groups, self.dilation
         )
         return _ACTIVATIONS[self.act](y, *self.scalars)
-
-    def extra_repr(self) -> str:
-        slope = f", negative_slope={self.scalars[0]}" if self.scalars else ""
-        return f"{self.weight_shape}, act={self.act}{slope}, fused={self.fused}"
 
 
 class GemmConv1x1(nn.Module):

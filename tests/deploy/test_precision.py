@@ -65,65 +65,65 @@ def _glibc() -> bool:
     return True
 
 
+# Preamble of the fresh-interpreter probes: glibc's allocator counters and ``mapped(size)``, whether a block of
+# ``size`` bytes allocated now is mapped on its own (``mallinfo2().hblkhd`` grows by it); the block is freed.
+_MALLOC_PROBE = (
+    "import ctypes, sys\n"
+    "class Info(ctypes.Structure):\n"
+    "    _fields_ = [(n, ctypes.c_size_t) for n in 'arena ordblks smblks hblks hblkhd usmblks fsmblks "
+    "uordblks fordblks keepcost'.split()]\n"
+    "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p; libc.free.argtypes = [ctypes.c_void_p]\n"
+    "libc.mallinfo2.restype = Info\n"
+    "def mapped(size):\n"
+    "    before = libc.mallinfo2().hblkhd; p = libc.malloc(size); grew = libc.mallinfo2().hblkhd - before\n"
+    "    libc.free(p); return grew >= size\n"
+)
+
+
+def _run_probe(body: str, flag: str, extra_env: dict[str, str] | None = None) -> list[str]:
+    """Run ``_MALLOC_PROBE + body`` in a fresh interpreter (``sys.argv[1] == flag``, no MALLOC_* or
+    GLIBC_TUNABLES unless ``extra_env`` sets them); its printed words."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+    done = subprocess.run(
+        [sys.executable, "-c", _MALLOC_PROBE + body, flag],
+        env={**env, **(extra_env or {})},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return done.stdout.split()
+
+
 @pytest.mark.skipif(not _glibc(), reason="bound_heap sets glibc allocator options; this C library is not glibc")
 def test_bound_heap_sets_glibc_thresholds_unless_the_environment_does():
     """In a fresh interpreter, a 16 MB block is freed and allocated again. By default glibc has raised its mmap
     threshold by then and serves the second block from the heap; after ``bound_heap()`` it is mapped on its own
     (glibc's count of mapped bytes, ``mallinfo2().hblkhd``, grows by 16 MB). With MALLOC_* or a malloc
     GLIBC_TUNABLES entry in the environment ``bound_heap`` changes nothing."""
-    import os
-    import subprocess
-    import sys
-
-    probe = (
-        "import ctypes, sys\n"
+    body = (
         "from las2.deploy.runtime import bound_heap\n"
         "ok = bound_heap() if sys.argv[1] == '1' else None\n"
-        "class Info(ctypes.Structure):\n"
-        "    _fields_ = [(n, ctypes.c_size_t) for n in 'arena ordblks smblks hblks hblkhd usmblks fsmblks "
-        "uordblks fordblks keepcost'.split()]\n"
-        "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p; libc.free.argtypes = [ctypes.c_void_p]\n"
-        "libc.mallinfo2.restype = Info\n"
         "libc.free(libc.malloc(16 << 20))\n"
-        "before = libc.mallinfo2().hblkhd; p = libc.malloc(16 << 20); mapped = libc.mallinfo2().hblkhd - before\n"
-        "libc.free(p)\n"
-        "print(ok, mapped >= 16 << 20)\n"
+        "print(ok, mapped(16 << 20))\n"
     )
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
-
-    def run(flag: str, extra: dict[str, str]) -> list[str]:
-        done = subprocess.run(
-            [sys.executable, "-c", probe, flag], env={**env, **extra}, capture_output=True, text=True, check=True
-        )
-        return done.stdout.split()
-
-    assert run("0", {}) == ["None", "False"]  # glibc's default: the second block comes from the heap
-    assert run("1", {}) == ["True", "True"]  # bounded: mapped on its own (and returned when freed)
-    assert run("1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "False"]  # the user's environment wins
-    assert run("1", {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
+    assert _run_probe(body, "0") == ["None", "False"]  # glibc's default: the second block comes from the heap
+    assert _run_probe(body, "1") == ["True", "True"]  # bounded: mapped on its own (and returned when freed)
+    assert _run_probe(body, "1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "False"]  # the user's environment wins
+    assert _run_probe(body, "1", {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
 
 
 @pytest.mark.skipif(not _glibc(), reason="compact_heap sets glibc allocator options; this C library is not glibc")
 def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
     """In a fresh interpreter that called ``bound_heap()``, a 3 MB block (below the 4 MB bound) is mapped on its
     own inside ``compact_heap()``, also after a nested block has ended, and comes from the heap after the outer
-    block: the bound holds again. In a process that did
-    not bound its heap, ``compact_heap`` leaves glibc's own (dynamic) threshold alone: raised to 16 MB by a
-    freed block, it serves the 3 MB block from the heap inside too."""
-    import subprocess
-    import sys
-
-    probe = (
-        "import ctypes, sys\n"
+    block: the bound holds again. In a process that did not bound its heap, ``compact_heap`` leaves glibc's own
+    (dynamic) threshold alone: raised to 16 MB by a freed block, it serves the 3 MB block from the heap inside
+    too."""
+    body = (
         "from las2.deploy.runtime import bound_heap, compact_heap\n"
-        "class Info(ctypes.Structure):\n"
-        "    _fields_ = [(n, ctypes.c_size_t) for n in 'arena ordblks smblks hblks hblkhd usmblks fsmblks "
-        "uordblks fordblks keepcost'.split()]\n"
-        "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p; libc.free.argtypes = [ctypes.c_void_p]\n"
-        "libc.mallinfo2.restype = Info\n"
-        "def mapped(size):\n"
-        "    before = libc.mallinfo2().hblkhd; p = libc.malloc(size); grew = libc.mallinfo2().hblkhd - before\n"
-        "    libc.free(p); return grew >= size\n"
         "if sys.argv[1] == '1':\n"
         "    bound_heap()\n"
         "else:\n"
@@ -134,14 +134,8 @@ def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
         "    inside = mapped(3 << 20)  # after a nested block ended: still compact\n"
         "print(inside, mapped(3 << 20))\n"
     )
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
-
-    def run(flag: str) -> list[str]:
-        done = subprocess.run([sys.executable, "-c", probe, flag], env=env, capture_output=True, text=True, check=True)
-        return done.stdout.split()
-
-    assert run("1") == ["True", "False"]
-    assert run("0") == ["False", "False"]
+    assert _run_probe(body, "1") == ["True", "False"]
+    assert _run_probe(body, "0") == ["False", "False"]
 
 
 def test_bound_heap_for_cpu_networks_with_a_higher_threshold_for_las2_h(monkeypatch):
