@@ -33,6 +33,7 @@ import collections
 import contextlib
 import ctypes
 import json
+import sys
 import threading
 import time
 
@@ -126,6 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     import las2
     from las2.deploy.inference import optimize_for_inference
     from las2.deploy.runtime import bound_heap, compact_heap
+
+    if args.precision == "bf16":
+        from las2.deploy.precision import emulated_bf16_note
+
+        if note := emulated_bf16_note():
+            print(note, file=sys.stderr)
 
     torch.set_num_threads(args.threads)
     h, w = args.size

@@ -189,7 +189,8 @@ def test_uint8_views_reach_the_network_as_uint8(matcher, pair) -> None:
         from_float = matcher.predict(left.astype(np.float32), right.astype(np.float32))
     finally:
         handle.remove()
-    assert seen == [torch.uint8, torch.uint8, torch.float32, torch.float32]
+    calls = 3 if matcher.model.model.renormalize_left else 2  # left, right (and left again for the context head)
+    assert seen == [torch.uint8] * calls + [torch.float32] * calls
     np.testing.assert_array_equal(from_uint8.disparity, from_float.disparity)
     np.testing.assert_array_equal(from_uint8.confidence, from_float.confidence)
 

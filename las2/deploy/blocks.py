@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from functools import partial
+from functools import cache, partial
 from typing import Any
 
 import torch
@@ -57,13 +57,20 @@ def onednn_fusion_available() -> bool:
     return fused_conv_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
+@cache
+def onednn_bf16_available() -> bool:
+    """Whether oneDNN runs bfloat16 primitives on this CPU (AVX-512 BW/VL/DQ, AVX-NE-CONVERT or newer; not on an
+    AVX2-only CPU, where creating a bf16 primitive or reordering a bf16 weight fails)."""
+    return torch.backends.mkldnn.is_available() and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 def _onednn_ready(x: Tensor, weight: Tensor) -> bool:
-    """True where a fused oneDNN primitive may run: CPU, float32/bfloat16 matching the weight, no autocast, no
-    gradients (the fused ops have no backward)."""
+    """True where a fused oneDNN primitive may run: CPU, float32/bfloat16 matching the weight (bfloat16 only where
+    :func:`onednn_bf16_available`), no autocast, no gradients (the fused ops have no backward)."""
     return (
         x.device.type == "cpu"
         and x.dtype == weight.dtype
-        and x.dtype in (torch.float32, torch.bfloat16)
+        and (x.dtype == torch.float32 or (x.dtype == torch.bfloat16 and onednn_bf16_available()))
         and not torch.is_autocast_enabled("cpu")
         and not torch.is_grad_enabled()
     )

@@ -93,3 +93,12 @@ def resolve_precision(precision: str | None, device: str = "cpu") -> str:
             warnings.warn(f"precision bf16 falls back to fp32: {reason}", PrecisionFallbackWarning, stacklevel=2)
             return "fp32"
     return precision
+
+
+def emulated_bf16_note() -> str | None:
+    """A one-line note for tools that run bf16 directly (benchmarks, without :func:`resolve_precision`) where the CPU
+    has no native bf16; None where it has."""
+    native, reason = cpu_bf16_support()
+    if native:
+        return None
+    return f"note: {reason}; bf16 here runs without native instructions (the las2 commands and API use fp32)"

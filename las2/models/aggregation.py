@@ -52,10 +52,17 @@ class StripAttention(nn.Module):
 
     def forward(self, cost: Tensor, guide: Tensor) -> Tensor:
         a = self.conv0(guide)
-        b7 = self.conv0_2(self._horizontal(self.conv0_1, a))
-        b11 = self.conv1_2(self._horizontal(self.conv1_1, a))
-        b21 = self.conv2_2(self._horizontal(self.conv2_1, a))
-        return self.conv3(a + b7 + b11 + b21) * cost
+        # the branches are summed in place as they come (a sum saves nothing for backward): one strip map
+        # alive at a time, in the reference's order of additions
+        total = a + self.conv0_2(self._horizontal(self.conv0_1, a))
+        total += self.conv1_2(self._horizontal(self.conv1_1, a))
+        total += self.conv2_2(self._horizontal(self.conv2_1, a))
+        del a
+        gate = self.conv3(total)
+        del total
+        if gate.requires_grad or cost.requires_grad:
+            return gate * cost
+        return gate.mul_(cost)  # nothing to differentiate: the gate map becomes the output
 
 
 def _stack(count: int, channels: int, mlp_ratio: float) -> nn.Sequential:
@@ -112,8 +119,11 @@ class CostAggregation(nn.Module):
         x = self.att0(self.conv0(cost), left_features[0])
         t2 = self.att2(self.conv2(self.conv1(x)), left_features[1])
         t4 = self.att4(self.conv4(self.conv3(t2)), left_features[2])
-        t5 = torch.relu(self.conv5(t4) + self.redir2(t2))
-        return torch.relu(self.conv6(t5) + self.redir1(x))
+        # skip sums and ReLUs in place on the upsampled map (neither the sum nor the transposed convolution
+        # and BatchNorm before it save that map for backward; ReLU saves its output)
+        t5 = torch.relu_(self.conv5(t4).add_(self.redir2(t2)))
+        del t4, t2
+        return torch.relu_(self.conv6(t5).add_(self.redir1(x)))
 
 
 def use_training_strips(aggregation: CostAggregation, device_type: str) -> None:

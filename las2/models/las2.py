@@ -7,9 +7,9 @@ There is one forward. The parameter-free steps are swappable components, attribu
 the reference implementations, RAFT-Stereo / timm style: ``normalize`` (:class:`ImageNormalizer`),
 ``correlation`` (:class:`las2.models.cost_volume.Correlation`), ``regression``
 (:class:`las2.models.upsampling.SoftArgmax`), ``upsample`` (:class:`las2.models.upsampling.ContextUpsampler`)
-and the flag ``batch_views``. :meth:`LAS2.use_inference_components` swaps in the fast, exportable or
-low-precision variants (called by :func:`las2.deploy.inference.optimize_for_inference` and so by the ONNX
-export); none has parameters, so the state dict is the same whichever is in use.
+and the flags ``batch_views`` and ``renormalize_left``. :meth:`LAS2.use_inference_components` swaps in the
+fast, exportable or low-precision variants (called by :func:`las2.deploy.inference.optimize_for_inference` and
+so by the ONNX export); none has parameters, so the state dict is the same whichever is in use.
 """
 
 from __future__ import annotations
@@ -143,8 +143,8 @@ class LAS2(nn.Module):
       [p2 (40 ch, 1/4), p3 (80, 1/8), p4 (160, 1/16), c5 (320, 1/32)].
 
     Components (parameter-free, swappable; the module docstring lists them): ``normalize``, ``correlation``,
-    ``regression``, ``upsample``, ``batch_views``. ``correlation_backward`` (``"fused"`` or ``"autograd"``) is how
-    training differentiates the reference cost volume.
+    ``regression``, ``upsample``, ``batch_views``, ``renormalize_left``. ``correlation_backward`` (``"fused"`` or
+    ``"autograd"``) is how training differentiates the reference cost volume.
     """
 
     def __init__(self, config: LAS2Config) -> None:
@@ -159,6 +159,9 @@ class LAS2(nn.Module):
         self.regression = SoftArgmax()
         self.upsample = ContextUpsampler()
         self.batch_views = False  # run the feature net once on both views stacked as a batch of 2B
+        # normalise the left view again for the context head instead of keeping its normalised image through the
+        # encoder and the aggregation (a full-resolution 3-channel map less in memory, for one more cheap pass)
+        self.renormalize_left = True
 
     @property
     def correlation_backward(self) -> str:
@@ -191,7 +194,9 @@ class LAS2(nn.Module):
         - ``batch_views``: one feature-net pass on both views;
         - ``channels_last``: the normalised image and the cost volume in channels-last memory;
         - ``precision``: ``"bf16"`` writes the normalised image in bfloat16 (the weights were cast already);
-          the regression, confidence and upsampling stay float32.
+          the regression, confidence and upsampling stay float32. bf16 keeps the normalised left image for the
+          context head (``renormalize_left = False``): it is half the size there, and the pass it saves is a
+          larger share of the faster forward.
         """
         channels_last = bool(options.channels_last)
         bf16 = options.precision == "bf16"
@@ -208,6 +213,7 @@ class LAS2(nn.Module):
         else:
             self.upsample = ContextUpsampler("banded" if options.fast_upsample else "reference")
         self.batch_views = bool(options.batch_views)
+        self.renormalize_left = not bf16
 
     def _features(self, left_n: Tensor, right: Tensor, keep_right: bool) -> tuple[list[Tensor], list[Tensor]]:
         """Feature lists of the normalised left image and of ``right`` (normalised here); without
@@ -236,6 +242,8 @@ class LAS2(nn.Module):
         check_input_size(left, right)
         left_n = self.normalize(left)
         feats_l, feats_r = self._features(left_n, right, keep_features)
+        if self.renormalize_left:
+            left_n = None
         cost = self.correlation(feats_l[0], feats_r[0], self.num_disp)
         if not keep_features:
             feats_r = None
@@ -247,10 +255,14 @@ class LAS2(nn.Module):
         del logits
         conf = quarter_confidence(prob, disp) if confidence else None  # brought to full size last
         del prob
-        weight_logits = self.refine_3(self.refine_2(self.refine_1(feats_l[0]), self.stem_2(left_n)))
+        context = self.refine_2(
+            self.refine_1(feats_l[0]), self.stem_2(self.normalize(left) if left_n is None else left_n)
+        )
         del left_n
         if not keep_features:
             feats_l = None
+        weight_logits = self.refine_3(context)
+        del context
         disparity = self.upsample(disp * 4.0, weight_logits)
         del weight_logits
         if conf is not None:

@@ -212,6 +212,29 @@ def test_fuse_conv_activations_keeps_the_function():
     assert model[0][0].act == "leaky_relu" and model[0][0].scalars == [0.2]
 
 
+def test_bf16_takes_the_plain_path_where_onednn_has_no_bf16(monkeypatch, randomize_bn):
+    """On a CPU whose oneDNN cannot make bf16 primitives (AVX2 only: creating one fails), the blocks of the bf16
+    fast path run their plain form: same function, the convolution weight left unblocked."""
+    from las2.deploy import blocks
+
+    monkeypatch.setattr(blocks, "onednn_bf16_available", lambda: False)
+    torch.manual_seed(0)
+    conv = nn.Conv2d(8, 8, 3, 1, 1)
+    module = ConvAct(conv, "relu").bfloat16()
+    fasternet = randomize_bn(FasterNetBlock(48, 2.0)).eval()
+    fast_block = OneDNNFasterNetBlock(fasternet).bfloat16()
+    x = torch.randn(1, 8, 9, 14).contiguous(memory_format=CL)
+    features = torch.randn(1, 48, 6, 10).contiguous(memory_format=CL)
+    with torch.no_grad():
+        low = module(x.bfloat16())
+        assert module.weight.shape == (8, 8, 3, 3) and module._blocked is None  # never blocked for oneDNN
+        torch.testing.assert_close(low.float(), torch.relu(conv(x)), atol=0.05, rtol=0.02)
+        expected = fasternet(features)
+        out = fast_block(features.bfloat16())
+    assert out.dtype == torch.bfloat16
+    assert (out.float() - expected).abs().max().item() <= 0.03 * expected.abs().max().item()
+
+
 def test_blocked_weight_is_the_one_copy_and_follows_the_weight():
     """After the first fused call the conv keeps only oneDNN's blocked weight; the plain weight comes back
     exactly for state_dict, deepcopy, dtype moves and the plain path, and a new weight is blocked again."""

@@ -116,6 +116,14 @@ def test_fallback_to_fp32_where_bf16_instructions_are_missing(monkeypatch, model
         assert resolve_precision("bf16", "cuda") == "bf16"  # the CPU check does not apply to CUDA
 
 
+def test_benchmarks_get_a_note_where_bf16_is_emulated(monkeypatch):
+    monkeypatch.setattr(precision_module, "cpu_bf16_support", _no_native_bf16)
+    note = precision_module.emulated_bf16_note()
+    assert note is not None and note.startswith("note: simulated CPU without AMX-BF16") and "\n" not in note
+    monkeypatch.setattr(precision_module, "cpu_bf16_support", lambda: (True, "native bf16 instructions: amx_bf16"))
+    assert precision_module.emulated_bf16_note() is None
+
+
 def test_cli_prints_one_warning_line_when_bf16_is_missing(monkeypatch, tmp_path: Path, capsys):
     from PIL import Image
 

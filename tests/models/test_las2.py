@@ -155,12 +155,32 @@ def test_components_default_to_reference_and_hold_no_state() -> None:
     model = las2.create_model("las2-s")
     assert model.correlation.method == "reference" and model.correlation_backward == "fused"
     assert model.regression.mode == "reference" and model.upsample.mode == "reference"
-    assert not model.normalize.fused and not model.batch_views
+    assert not model.normalize.fused and not model.batch_views and model.renormalize_left
     keys = list(model.state_dict())
     model.use_inference_components(InferenceOptions(batch_views=True))
     assert model.correlation.method == "band" and model.upsample.mode == "banded" and model.batch_views
+    assert model.renormalize_left
+    model.use_inference_components(InferenceOptions(precision="bf16"))
+    assert not model.renormalize_left  # bf16 keeps its (half-size) normalised left image
     assert list(model.state_dict()) == keys  # swapping components never changes the checkpoint format
     model.load_state_dict(las2.create_model("las2-s").state_dict(), strict=True)
+
+
+@pytest.mark.parametrize("uint8", [False, True], ids=["float", "uint8"])
+def test_normalising_the_left_view_again_is_the_same_function(uint8: bool) -> None:
+    """``renormalize_left`` (the context head normalises the left view again instead of keeping it) changes
+    memory, not values."""
+    torch.manual_seed(0)
+    model = las2.create_model("las2-s").eval()
+    left, right = (torch.randint(0, 256, (1, 3, 64, 96)) for _ in range(2))
+    if not uint8:
+        left, right = left.float(), right.float()
+    outputs = []
+    for renormalize in (True, False):
+        model.renormalize_left = renormalize
+        with torch.no_grad():
+            outputs.append(model.infer(left, right))
+    assert torch.equal(outputs[0][0], outputs[1][0]) and torch.equal(outputs[0][1], outputs[1][1])
 
 
 def test_correlation_backward_reaches_the_component() -> None:
@@ -218,6 +238,51 @@ def test_transposed_strips_are_the_same_function(channels_last: bool) -> None:
     assert results[0][-1].abs().max() > 0
     for got, want in zip(results[1], results[0], strict=True):
         torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
+
+
+def _written_out_strip_attention(att, cost: torch.Tensor, guide: torch.Tensor) -> torch.Tensor:
+    a = att.conv0(guide)
+    b7, b11, b21 = (getattr(att, f"conv{i}_2")(getattr(att, f"conv{i}_1")(a)) for i in range(3))
+    return att.conv3(a + b7 + b11 + b21) * cost
+
+
+def _written_out_aggregation(agg, cost: torch.Tensor, feats: list[torch.Tensor]) -> torch.Tensor:
+    x = _written_out_strip_attention(agg.att0, agg.conv0(cost), feats[0])
+    t2 = _written_out_strip_attention(agg.att2, agg.conv2(agg.conv1(x)), feats[1])
+    t4 = _written_out_strip_attention(agg.att4, agg.conv4(agg.conv3(t2)), feats[2])
+    t5 = torch.relu(agg.conv5(t4) + agg.redir2(t2))
+    return torch.relu(agg.conv6(t5) + agg.redir1(x))
+
+
+@pytest.mark.parametrize("grad", [True, False], ids=["training", "inference"])
+def test_in_place_aggregation_sums_are_the_written_out_function(grad: bool) -> None:
+    """The aggregation sums its strip branches, skips and ReLUs in place: the same values, bit for bit, as the
+    written-out formula, and (in training mode, float64) the same gradients up to the order in which autograd
+    accumulates them; without gradients the gate map becomes the output."""
+    from las2.models.aggregation import CostAggregation
+
+    torch.manual_seed(0)
+    agg = CostAggregation((1, 2, 2), 2.0, 16, (8, 12, 20)).double()
+    agg.train(grad)
+    for p in agg.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    cost = torch.randn(2, 16, 16, 24, dtype=torch.float64)
+    feats = [torch.randn(2, c, h, w, dtype=torch.float64) for c, h, w in ((8, 16, 24), (12, 8, 12), (20, 4, 6))]
+    results = []
+    for forward in (_written_out_aggregation, lambda m, c, f: m(c, f)):
+        inputs = [t.clone().requires_grad_(grad) for t in (cost, *feats)]
+        with torch.set_grad_enabled(grad):
+            out = forward(agg, inputs[0], inputs[1:])
+        got = [out.detach()]
+        if grad:
+            agg.zero_grad()
+            out.square().mean().backward()
+            got += [t.grad for t in inputs] + [p.grad.clone() for p in agg.parameters()]
+        results.append(got)
+    assert results[0][0].abs().max() > 0 and torch.equal(results[1][0], results[0][0])
+    assert len(results[1]) == (len(list(agg.parameters())) + 5 if grad else 1)
+    for got, want in zip(results[1][1:], results[0][1:], strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-14)
 
 
 @pytest.mark.parametrize(
