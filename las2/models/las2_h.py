@@ -105,10 +105,10 @@ class _Pass:
 
     predictions: list[Tensor]  # full-res upsampled disparities, oldest first
     init_disp: Tensor  # B×1×h×w soft-argmax of the aggregated volume
-    prob: Tensor  # B×D×h×w its softmax
+    prob: Tensor | None  # B×D×h×w its softmax (kept only when asked: the confidence)
     disp: Tensor  # B×1×h×w after the last iteration
-    feats_l: list[Tensor]
-    feats_r: list[Tensor]
+    feats_l: list[Tensor] | None  # kept only when asked (kd_mode)
+    feats_r: list[Tensor] | None
 
 
 class LAS2H(nn.Module):
@@ -218,7 +218,18 @@ class LAS2H(nn.Module):
         logits = self.spx_gru(self.spx_2_gru(mask, stem))
         return self.upsample(disp * 4.0, logits)
 
-    def _run(self, left: Tensor, right: Tensor, max_disp: int | None, iters: int | None, every: bool) -> _Pass:
+    def _run(
+        self,
+        left: Tensor,
+        right: Tensor,
+        max_disp: int | None,
+        iters: int | None,
+        every: bool,
+        keep_features: bool = False,
+        keep_prob: bool = False,
+    ) -> _Pass:
+        """The forward pass. Intermediates are dropped once used; the feature lists are kept only with
+        ``keep_features`` and the initial softmax only with ``keep_prob`` (None in the result otherwise)."""
         max_disp = self.config.max_disp if max_disp is None else max_disp
         if max_disp // 4 != self.num_disp:
             raise ValueError(f"max_disp {max_disp} is not supported: this model has {self.num_disp} hypotheses")
@@ -229,20 +240,32 @@ class LAS2H(nn.Module):
         right_n = self._to_compute(self.normalize(right))
         stem = self.stem_2(left_n)
         feats_l = self.fnet(left_n)
+        del left_n
         feats_r = self.fnet(right_n)
+        del right_n
         left_p2, right_p2 = feats_l[0], feats_r[0]
+        if not keep_features:
+            feats_r = None
         volume = self.encoding.correlate(left_p2, right_p2, self.num_disp, cfg.groups)
         cost = self.encoding.cost(volume)
         if cost.dtype != left_p2.dtype:  # a float32 volume of a bfloat16 network
             cost = cost.to(left_p2.dtype)
         init_disp, prob = self.regression(self.cost_agg(cost, feats_l))
+        del cost
+        if not keep_prob:
+            prob = None
+        if not keep_features:
+            feats_l = None
 
         hidden, context = self.cnet(left_p2)
         inp = self.cam(context) * context
+        del context
         att = self.sam(inp)
         pyramid = self.encoding.pyramid(volume, left_p2, right_p2, cfg.levels, cfg.radius)
+        del volume, left_p2, right_p2
         columns = column_index(init_disp)
         step_context = self.update_block.context(inp)
+        del inp
 
         disp = init_disp
         predictions = []
@@ -267,7 +290,7 @@ class LAS2H(nn.Module):
         jetson_mode: bool = False,
     ) -> Tensor | list[Tensor] | tuple[list[Tensor], list[Tensor], list[Tensor]]:
         """See the class docstring. ``jetson_mode`` is accepted and ignored (as in the official code)."""
-        result = self._run(left, right, max_disp, iters, every=not test_mode)
+        result = self._run(left, right, max_disp, iters, every=not test_mode, keep_features=kd_mode and not test_mode)
         if test_mode:
             return result.predictions[-1]
         init_bilinear = (
@@ -288,7 +311,7 @@ class LAS2H(nn.Module):
         and resized bilinearly to full resolution. It rates how peaked the matching cost is; it does not see the
         GRU's corrections.
         """
-        result = self._run(left, right, None, iters, every=False)
+        result = self._run(left, right, None, iters, every=False, keep_prob=True)
         return result.predictions[-1], confidence_map(result.prob, result.init_disp, left.shape[-2:])
 
 

@@ -361,3 +361,19 @@ def test_update_block_without_mask_gives_the_same_step(tiny_h: LAS2H) -> None:
         h2, no_mask, d2 = block(hidden, inp, lookup, disp, att, need_mask=False)
     assert mask.shape == (b, 16, h, w) and no_mask is None
     assert torch.equal(h1, h2) and torch.equal(d1, d2)
+
+
+def test_h_pass_keeps_features_and_softmax_only_when_asked() -> None:
+    """Test-mode passes drop the feature lists and the initial softmax (less memory through the iterations);
+    kd_mode keeps the features and infer the softmax for its confidence."""
+    torch.manual_seed(0)
+    model = las2.create_model("las2-h").eval()
+    left, right = (torch.rand(1, 3, 64, 96) * 255 for _ in range(2))
+    with torch.no_grad():
+        bare = model._run(left, right, None, 1, every=False)
+        kept = model._run(left, right, None, 1, every=False, keep_features=True, keep_prob=True)
+        disparity, confidence = model.infer(left, right, iters=1)
+    assert bare.feats_l is None and bare.feats_r is None and bare.prob is None
+    assert len(kept.feats_l) == len(kept.feats_r) == 4 and kept.prob.shape == (1, 48, 16, 24)
+    assert torch.equal(bare.predictions[-1], kept.predictions[-1]) and torch.equal(disparity, bare.predictions[-1])
+    assert confidence.shape == (1, 1, 64, 96) and 0 <= confidence.min() and confidence.max() <= 1
