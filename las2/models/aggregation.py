@@ -23,6 +23,14 @@ def horizontal_strip_transposed(conv: nn.Conv2d, x: Tensor) -> Tensor:
     return F.conv2d(x.transpose(2, 3), weight, conv.bias, padding=(pad_x, pad_y), groups=conv.groups).transpose(2, 3)
 
 
+def add_into(target: Tensor, other: Tensor) -> Tensor:
+    """target + other, written into ``target`` unless the sum has another dtype (under autocast a float32 term
+    promotes it: then a new tensor, as ``+`` gives). In place is safe for autograd: a sum saves nothing."""
+    if torch.result_type(target, other) != target.dtype:
+        return target + other
+    return target.add_(other)
+
+
 class StripAttention(nn.Module):
     """Multi-scale strip-convolution attention (MSCA) guided by a left-image feature.
 
@@ -55,12 +63,12 @@ class StripAttention(nn.Module):
         # the branches are summed in place as they come (a sum saves nothing for backward): one strip map
         # alive at a time, in the reference's order of additions
         total = a + self.conv0_2(self._horizontal(self.conv0_1, a))
-        total += self.conv1_2(self._horizontal(self.conv1_1, a))
-        total += self.conv2_2(self._horizontal(self.conv2_1, a))
+        total = add_into(total, self.conv1_2(self._horizontal(self.conv1_1, a)))
+        total = add_into(total, self.conv2_2(self._horizontal(self.conv2_1, a)))
         del a
         gate = self.conv3(total)
         del total
-        if gate.requires_grad or cost.requires_grad:
+        if gate.requires_grad or cost.requires_grad or torch.result_type(gate, cost) != gate.dtype:
             return gate * cost
         return gate.mul_(cost)  # nothing to differentiate: the gate map becomes the output
 
@@ -121,9 +129,9 @@ class CostAggregation(nn.Module):
         t4 = self.att4(self.conv4(self.conv3(t2)), left_features[2])
         # skip sums and ReLUs in place on the upsampled map (neither the sum nor the transposed convolution
         # and BatchNorm before it save that map for backward; ReLU saves its output)
-        t5 = torch.relu_(self.conv5(t4).add_(self.redir2(t2)))
+        t5 = torch.relu_(add_into(self.conv5(t4), self.redir2(t2)))
         del t4, t2
-        return torch.relu_(self.conv6(t5).add_(self.redir1(x)))
+        return torch.relu_(add_into(self.conv6(t5), self.redir1(x)))
 
 
 def use_training_strips(aggregation: CostAggregation, device_type: str) -> None:

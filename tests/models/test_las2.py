@@ -254,6 +254,23 @@ def _written_out_aggregation(agg, cost: torch.Tensor, feats: list[torch.Tensor])
     return torch.relu(agg.conv6(t5) + agg.redir1(x))
 
 
+def test_in_place_aggregation_sums_keep_autocast_promotion() -> None:
+    """Under bf16 autocast some sums mix a bfloat16 convolution output with a float32 residual: the in-place
+    forms then give what ``+`` and ``*`` give (a float32 result), so the values match the written-out formula."""
+    from las2.models.aggregation import CostAggregation, add_into
+
+    target, other = torch.ones(2, dtype=torch.bfloat16), torch.full((2,), 1.0 + 2**-10)
+    assert add_into(target, other).dtype == torch.float32 and target[0] == 1  # promoted: a new tensor
+    torch.manual_seed(0)
+    agg = CostAggregation((1, 2, 2), 2.0, 16, (8, 12, 20)).eval()
+    cost = torch.randn(1, 16, 16, 24)
+    feats = [torch.randn(1, c, h, w) for c, h, w in ((8, 16, 24), (12, 8, 12), (20, 4, 6))]
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        expected = _written_out_aggregation(agg, cost, feats)
+        got = agg(cost, feats)
+    assert got.dtype == expected.dtype and torch.equal(got, expected)
+
+
 @pytest.mark.parametrize("grad", [True, False], ids=["training", "inference"])
 def test_in_place_aggregation_sums_are_the_written_out_function(grad: bool) -> None:
     """The aggregation sums its strip branches, skips and ReLUs in place: the same values, bit for bit, as the
