@@ -39,11 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     from las2.deploy.inference import optimize_for_inference
 
     torch.set_num_threads(args.threads)
-    if args.precision == "bf16":
-        from las2.deploy.precision import emulated_bf16_note
+    from las2.deploy.precision import emulated_bf16_note
 
-        if note := emulated_bf16_note():
-            print(note)
+    if note := emulated_bf16_note(args.precision):
+        print(note)
     name = args.model if args.model.startswith("las2-") else f"las2-{args.model}"
     model = las2.create_model(name, weights=args.weights)
     left = torch.rand(1, 3, args.height, args.width) * 255

@@ -346,11 +346,10 @@ def main(argv: list[str] | None = None) -> int:
     import las2
 
     names = [model_name(m) for m in args.models] if args.models else las2.list_models()
-    if any("bf16" in v for v in args.variants):
-        from las2.deploy.precision import emulated_bf16_note
+    from las2.deploy.precision import emulated_bf16_note
 
-        if note := emulated_bf16_note():
-            print(note)
+    if note := emulated_bf16_note("bf16" if any("bf16" in v for v in args.variants) else "fp32"):
+        print(note)
     results: dict[str, Any] = {}
     if args.memory:
         print(f"peak RSS of two inferences at {args.height}x{args.width}, fresh process per row (MB)")

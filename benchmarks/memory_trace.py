@@ -126,13 +126,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import las2
     from las2.deploy.inference import optimize_for_inference
+    from las2.deploy.precision import emulated_bf16_note
     from las2.deploy.runtime import bound_heap, compact_heap
 
-    if args.precision == "bf16":
-        from las2.deploy.precision import emulated_bf16_note
-
-        if note := emulated_bf16_note():
-            print(note, file=sys.stderr)
+    if note := emulated_bf16_note(args.precision):
+        print(note, file=sys.stderr)
 
     torch.set_num_threads(args.threads)
     h, w = args.size

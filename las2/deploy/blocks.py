@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from functools import cache, partial
+from functools import partial
 from typing import Any
 
 import torch
@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.deploy.fuse import fold_conv_bn
+from las2.deploy.precision import onednn_bf16_available
 from las2.models.las2 import ImageNormalizer
 
 
@@ -55,13 +56,6 @@ def onednn_fusion_available() -> bool:
     """Whether this torch build has oneDNN's inner product and convolution with fused epilogues (x86/ARM CPU
     builds with oneDNN)."""
     return fused_conv_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
-
-
-@cache
-def onednn_bf16_available() -> bool:
-    """Whether oneDNN runs bfloat16 primitives on this CPU (AVX-512 BW/VL/DQ, AVX-NE-CONVERT or newer; not on an
-    AVX2-only CPU, where creating a bf16 primitive or reordering a bf16 weight fails)."""
-    return torch.backends.mkldnn.is_available() and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def _onednn_ready(x: Tensor, weight: Tensor) -> bool:

@@ -62,13 +62,23 @@ def cpu_flags(path: str = "/proc/cpuinfo") -> frozenset[str]:
     return frozenset()
 
 
+@functools.cache
+def onednn_bf16_available() -> bool:
+    """Whether oneDNN runs bfloat16 primitives on this CPU at all (AVX-512 BW/VL/DQ, AVX-NE-CONVERT or newer; not
+    on an AVX2-only CPU, where creating a bf16 primitive or reordering a bf16 weight fails). Native speed needs
+    more: :func:`cpu_bf16_support`."""
+    import torch
+
+    return torch.backends.mkldnn.is_available() and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 def cpu_bf16_support() -> tuple[bool, str]:
     """(whether bf16 inference runs natively on this CPU, a one-line description of why or why not)."""
     import torch
 
     if not torch.backends.mkldnn.is_available():
         return False, "this torch build has no oneDNN (mkldnn) backend"
-    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+    if not onednn_bf16_available():
         return False, "oneDNN reports no bf16 support on this CPU"
     flags = cpu_flags()
     found = [f for f in NATIVE_BF16_FLAGS if f in flags]
@@ -95,9 +105,11 @@ def resolve_precision(precision: str | None, device: str = "cpu") -> str:
     return precision
 
 
-def emulated_bf16_note() -> str | None:
-    """A one-line note for tools that run bf16 directly (benchmarks, without :func:`resolve_precision`) where the CPU
-    has no native bf16; None where it has."""
+def emulated_bf16_note(precision: str = "bf16") -> str | None:
+    """A one-line note for tools that run ``precision`` directly (benchmarks, without :func:`resolve_precision`):
+    for bf16 where the CPU has no native bf16; None otherwise."""
+    if precision != "bf16":
+        return None
     native, reason = cpu_bf16_support()
     if native:
         return None

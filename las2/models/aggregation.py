@@ -23,12 +23,15 @@ def horizontal_strip_transposed(conv: nn.Conv2d, x: Tensor) -> Tensor:
     return F.conv2d(x.transpose(2, 3), weight, conv.bias, padding=(pad_x, pad_y), groups=conv.groups).transpose(2, 3)
 
 
+def _keeps_dtype(target: Tensor, other: Tensor) -> bool:
+    """Whether ``target ∘ other`` has ``target``'s dtype (under autocast a float32 term promotes a bf16 / fp16 one)."""
+    return torch.result_type(target, other) == target.dtype
+
+
 def add_into(target: Tensor, other: Tensor) -> Tensor:
-    """target + other, written into ``target`` unless the sum has another dtype (under autocast a float32 term
-    promotes it: then a new tensor, as ``+`` gives). In place is safe for autograd: a sum saves nothing."""
-    if torch.result_type(target, other) != target.dtype:
-        return target + other
-    return target.add_(other)
+    """target + other, written into ``target`` unless the sum has another dtype (then a new tensor, as ``+``
+    gives). In place is safe for autograd: a sum saves nothing."""
+    return target.add_(other) if _keeps_dtype(target, other) else target + other
 
 
 class StripAttention(nn.Module):
@@ -68,7 +71,7 @@ class StripAttention(nn.Module):
         del a
         gate = self.conv3(total)
         del total
-        if gate.requires_grad or cost.requires_grad or torch.result_type(gate, cost) != gate.dtype:
+        if gate.requires_grad or cost.requires_grad or not _keeps_dtype(gate, cost):
             return gate * cost
         return gate.mul_(cost)  # nothing to differentiate: the gate map becomes the output
 
