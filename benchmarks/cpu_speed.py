@@ -102,6 +102,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
         "bf16 fast path with the GEMM blocks and separate activations instead of oneDNN fused epilogues",
         {**_ALL, "precision": "bf16", "onednn_fusion": False},
     ),
+    "compiled": (
+        "torch.compile of the fp32 fast path without GEMM blocks (inductor fuses the elementwise work)",
+        {**_ALL, **_compile_options()},
+    ),
     "compiled_bf16": (
         "torch.compile of the bf16 fast path without GEMM blocks (inductor fuses the elementwise work)",
         {**_ALL, **_compile_options(), "precision": "bf16"},
