@@ -52,3 +52,23 @@ def test_train_and_latency_steps_run_on_the_cpu(tmp_path: Path):
     assert [(r["model"], r["amp"], r["compile"]) for r in rows] == [("las2-s", "none", False)]
     assert rows[0]["latency_ms"]["median"] > 0 and "error" not in rows[0]
     assert _run("nccl", "--out", str(tmp_path), "--device", "cpu").returncode != 0  # refuses without torchrun
+
+
+@pytest.mark.slow
+def test_process_group_and_eval_steps_run_on_the_cpu(tmp_path: Path, shared_dir: Path):
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "1"]
+    proc = subprocess.run(
+        [*torchrun, str(SCRIPT), "nccl", "--out", str(tmp_path), "--device", "cpu"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    group = json.loads((tmp_path / "nccl.json").read_text())
+    assert group["ok"] is True and group["backend"] == "gloo" and group["world_size"] == 1
+    proc = _run("eval", "--out", str(tmp_path), "--device", "cpu", "--limit", "1", "--data", str(shared_dir / "data"))
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    compared = json.loads((tmp_path / "eval.json").read_text())
+    assert compared["ok"] is True and compared["abs_diff_epe"] <= compared["tolerance_px"]
+    assert 0 < compared["cpu"]["epe"] < 10  # a real evaluation ran, once per device
+    assert (tmp_path / "eval_cpu" / "results.json").is_file()
