@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -25,3 +28,17 @@ def motorcycle(shared_dir: Path) -> Path:
     if not (path / "im0.png").is_file():
         pytest.skip(f"MiddEval3 Motorcycle sample missing under {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def benchmark_script() -> Callable[[str], ModuleType]:
+    """Loader of a script under ``benchmarks/`` as a module (they are scripts, not a package):
+    ``benchmark_script("gpu_check")`` imports ``benchmarks/gpu_check.py``."""
+
+    def load(name: str) -> ModuleType:
+        spec = importlib.util.spec_from_file_location(name, REPO_ROOT / "benchmarks" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

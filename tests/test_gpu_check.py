@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -13,19 +12,12 @@ import pytest
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "gpu_check.py"
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("gpu_check", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False)
 
 
-def test_compare_eval_and_report_merge(tmp_path: Path):
-    gpu_check = _module()
+def test_compare_eval_and_report_merge(tmp_path: Path, benchmark_script):
+    gpu_check = benchmark_script("gpu_check")
     cpu = {"metrics": {"epe": 1.3657, "bad2.0": 11.60}}
     assert gpu_check.compare_eval(cpu, {"metrics": {"epe": 1.3700, "bad2.0": 11.62}})["ok"] is True
     assert gpu_check.compare_eval(cpu, {"metrics": {"epe": 1.3800, "bad2.0": 11.60}})["ok"] is False

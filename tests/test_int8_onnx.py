@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "int8_onnx.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("int8_onnx", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 NODES = [
     ("/fnet/backbone/stages_0/Conv", "Conv"),
@@ -28,8 +17,8 @@ NODES = [
 ]
 
 
-def test_scopes_leave_the_right_nodes_in_float32():
-    q8 = _module()
+def test_scopes_leave_the_right_nodes_in_float32(benchmark_script):
+    q8 = benchmark_script("int8_onnx")
     assert q8.excluded_nodes(NODES, "all") == []
     assert q8.excluded_nodes(NODES, "encoder_aggregation") == ["/correlation/MatMul", "/refine_1/Conv"]
     assert q8.excluded_nodes(NODES, "encoder") == ["/cost_agg/conv1/Conv", "/correlation/MatMul", "/refine_1/Conv"]
@@ -45,8 +34,8 @@ def _write_pairs(root: Path, names: list[str], size: tuple[int, int] = (40, 72))
             formats.write_image(root / name / view, rng.integers(0, 256, (*size, 3), dtype=np.uint8))
 
 
-def test_calibration_pairs_spread_over_the_folders(tmp_path: Path):
-    q8 = _module()
+def test_calibration_pairs_spread_over_the_folders(tmp_path: Path, benchmark_script):
+    q8 = benchmark_script("int8_onnx")
     _write_pairs(tmp_path, [f"pair{i}" for i in range(5)])
     (tmp_path / "no_pair").mkdir()  # a folder without im0/im1 is not a pair
     assert [p.name for p in q8.calibration_pairs(tmp_path, 3)] == ["pair0", "pair2", "pair4"]
@@ -54,12 +43,12 @@ def test_calibration_pairs_spread_over_the_folders(tmp_path: Path):
         q8.calibration_pairs(tmp_path, 6)
 
 
-def test_quantise_puts_int8_only_where_the_scope_says(tmp_path: Path):
+def test_quantise_puts_int8_only_where_the_scope_says(tmp_path: Path, benchmark_script):
     onnx = pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime.quantization")
     from onnx import TensorProto, helper, numpy_helper
 
-    q8 = _module()
+    q8 = benchmark_script("int8_onnx")
     rng = np.random.default_rng(1)
     weights = [numpy_helper.from_array(rng.standard_normal((4, 3, 3, 3)).astype(np.float32), f"w{i}") for i in (0, 1)]
     nodes = [
