@@ -124,6 +124,19 @@ def quantise(fp32_graph: Path, out: Path, scope: str, calib: list[Path], size: t
     return out
 
 
+class _Recorder:
+    """A matcher that passes ``predict`` through and keeps each disparity (in call order)."""
+
+    def __init__(self, matcher: object) -> None:
+        self.matcher = matcher
+        self.disparities: list[np.ndarray] = []
+
+    def predict(self, left: object, right: object) -> object:
+        result = self.matcher.predict(left, right)
+        self.disparities.append(result.disparity)
+        return result
+
+
 def evaluate_graph(path: Path, root: Path, threads: int) -> tuple[dict[str, float], list[np.ndarray]]:
     """real-mix metrics of the graph at ``path`` (``las2 eval --onnx``) and its disparity per pair."""
     from las2.deploy.onnx import OnnxMatcher
@@ -131,14 +144,10 @@ def evaluate_graph(path: Path, root: Path, threads: int) -> tuple[dict[str, floa
     from las2.eval.protocol import get_protocol
     from las2.eval.runner import evaluate
 
-    matcher = OnnxMatcher(path, threads=threads)
-    disparities: list[np.ndarray] = []
-    dataset = list(load_benchmark("real-mix", root))
-    result = evaluate(matcher, dataset, get_protocol("real-mix"), progress=False)
-    for sample in dataset:
-        disparities.append(matcher.predict(sample["left"], sample["right"], confidence=False).disparity)
+    recorder = _Recorder(OnnxMatcher(path, threads=threads))
+    result = evaluate(recorder, load_benchmark("real-mix", root), get_protocol("real-mix"), progress=False)
     metrics = result.to_dict()["metrics"]
-    return {"epe": float(metrics["epe"]), "bad2.0": float(metrics["bad2.0"])}, disparities
+    return {"epe": float(metrics["epe"]), "bad2.0": float(metrics["bad2.0"])}, recorder.disparities
 
 
 def main(argv: list[str] | None = None) -> int:
