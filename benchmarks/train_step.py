@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
+import sys
 import time
 
 
@@ -156,12 +156,19 @@ def main(argv: list[str] | None = None) -> int:
         runs = [_end_to_end(args.end_to_end, args.train_steps, args.skip, n, args.set) for n in args.workers]
         import torch
 
-        cpu = platform.processor() or platform.machine()
-        print(json.dumps({"preset": args.end_to_end, "torch": torch.__version__, "cpu": cpu, "runs": runs}, indent=2))
+        from las2.eval.latency import cpu_name
+
+        report = {"preset": args.end_to_end, "torch": torch.__version__, "cpu": cpu_name(), "runs": runs}
+        print(json.dumps(report, indent=2))
         return 0
 
     import torch
 
+    from las2.deploy.precision import emulated_bf16_note
+    from las2.eval.latency import cpu_name
+
+    if any("bf16" in v for v in [*args.variants, args.profile or ""]) and (note := emulated_bf16_note()):
+        print(note, file=sys.stderr)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     h, w = args.crop
@@ -210,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         "crop": [h, w],
         "threads": args.threads,
         "torch": torch.__version__,
-        "cpu": platform.processor() or platform.machine(),
+        "cpu": cpu_name(),
         "variants": {},
     }
     for v, rows in times.items():

@@ -34,7 +34,7 @@ NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
 class PrecisionFallbackWarning(UserWarning):
-    """The requested precision cannot run fast here; inference runs in fp32 instead."""
+    """The requested precision cannot run fast here; inference (or training) runs in fp32 instead."""
 
 
 def check_precision(precision: str | None) -> str:
@@ -103,6 +103,24 @@ def resolve_precision(precision: str | None, device: str = "cpu") -> str:
             warnings.warn(f"precision bf16 falls back to fp32: {reason}", PrecisionFallbackWarning, stacklevel=2)
             return "fp32"
     return precision
+
+
+def resolve_training_amp(amp: str, device: str = "cpu", warn: bool = True) -> str:
+    """The autocast mode a training run uses: ``amp``, or ``"none"`` (fp32) where ``amp`` is ``"bf16"`` on a CPU
+    without native bf16 (:func:`cpu_bf16_support`), with one :class:`PrecisionFallbackWarning` if ``warn``.
+
+    There bf16 autocast is emulated and far slower than fp32: a LAS2-S step (batch 4, 192×384) took 13.7 s
+    against 1.26 s in fp32 on 2 AVX2 cores (``python benchmarks/train_step.py --variants fp32 bf16``). CUDA
+    devices and the other modes are returned as given.
+    """
+    if amp != "bf16" or str(device).split(":")[0] != "cpu":
+        return amp
+    native, reason = cpu_bf16_support()
+    if native:
+        return amp
+    if warn:
+        warnings.warn(f"amp bf16 falls back to fp32 for training: {reason}", PrecisionFallbackWarning, stacklevel=2)
+    return "none"
 
 
 def emulated_bf16_note(precision: str = "bf16") -> str | None:

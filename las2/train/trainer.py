@@ -38,6 +38,7 @@ import torch
 from torch import nn
 
 from las2.atomic import atomic_write
+from las2.deploy.precision import resolve_training_amp
 from las2.deploy.runtime import amp_dtype
 from las2.errors import CheckpointError, InputError
 from las2.train import checkpoint as ckpt_io
@@ -158,6 +159,8 @@ class Trainer:
         amp = cfg.amp
         if amp == "fp16" and info.device.type != "cuda":
             raise InputError("amp=fp16 needs CUDA; use amp=bf16 or amp=none on the CPU")
+        amp = resolve_training_amp(amp, info.device.type, warn=info.is_main)
+        self.amp = amp  # what the steps run with: cfg.amp, or "none" where bf16 is not native on this CPU
         self.amp_dtype = amp_dtype(amp)
         self.scaler = torch.amp.GradScaler("cuda", enabled=amp == "fp16")
         self.accumulation = cfg.accumulation(info.world_size)
@@ -506,7 +509,8 @@ class Trainer:
             self.log(
                 f"las2 train: stage {cfg.stage}, {type(self.model).__name__} ({params / 1e6:.2f} M parameters), "
                 f"{info.world_size} process(es) on {info.device}, batch {cfg.batch.total} = {cfg.batch.per_device}"
-                f" × {info.world_size} × {self.accumulation} accumulation, steps {start} → {stop} of {cfg.steps}"
+                f" × {info.world_size} × {self.accumulation} accumulation, steps {start} → {stop} of {cfg.steps}, "
+                + ("fp32" if self.amp == "none" else f"{self.amp} autocast")
             )
         handlers = {}
         if threading.current_thread() is threading.main_thread():

@@ -215,12 +215,24 @@ def test_las2_h_from_m_with_the_base_frozen(tmp_path, quiet_run):
     assert {"disp_init", "disp_iters"} <= rec.keys()
 
 
-def test_bf16_autocast_on_cpu_and_fp16_needs_cuda(tmp_path, quiet_run):
+def test_bf16_autocast_on_cpu_falls_back_where_not_native_and_fp16_needs_cuda(tmp_path, quiet_run, monkeypatch):
+    from las2.deploy import precision
     from las2.errors import InputError
 
-    cfg = load_config(CONFIGS / "cpu-tiny-stage1.yaml", [*TINY, "amp=bf16", "steps=2", "data.train.0.num_samples=4"])
-    assert quiet_run(Trainer(cfg, tmp_path / "bf16")).step == 2
+    args = [*TINY, "amp=bf16", "steps=2", "data.train.0.num_samples=4"]
+    monkeypatch.setattr(precision, "cpu_bf16_support", lambda: (True, "native bf16 instructions: amx_bf16"))
+    trainer = Trainer(load_config(CONFIGS / "cpu-tiny-stage1.yaml", args), tmp_path / "bf16")
+    assert quiet_run(trainer).step == 2
+    assert trainer.amp == "bf16" and trainer.amp_dtype == torch.bfloat16
     assert all(np.isfinite(v) for v in losses(tmp_path / "bf16").values())
+
+    monkeypatch.setattr(precision, "cpu_bf16_support", lambda: (False, "simulated CPU without AMX-BF16"))
+    trainer = Trainer(load_config(CONFIGS / "cpu-tiny-stage1.yaml", args), tmp_path / "fallback")
+    with pytest.warns(precision.PrecisionFallbackWarning, match="amp bf16 falls back to fp32 for training: simulated"):
+        assert quiet_run(trainer).step == 2
+    assert trainer.amp == "none" and trainer.amp_dtype is None
+    assert all(np.isfinite(v) for v in losses(tmp_path / "fallback").values())
+
     cfg = load_config(CONFIGS / "cpu-tiny-stage1.yaml", [*TINY, "amp=fp16"])
     with pytest.raises(InputError, match="fp16 needs CUDA"):
         quiet_run(Trainer(cfg, tmp_path / "fp16"))
