@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 NAME = "bench"
@@ -113,9 +114,13 @@ def run(args: argparse.Namespace) -> int:
     if any(height % size_multiple(m) or width % size_multiple(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
     amp = "fp16" if args.fp16 else args.amp
-    from las2.deploy.precision import resolve_precision
+    from las2.deploy.precision import cpu_bf16_support, resolve_precision
 
     precision = resolve_precision(args.precision, device)  # a fallback prints one las2: warning: line (las2.cli)
+    if amp == "bf16" and device == "cpu":
+        native, reason = cpu_bf16_support()
+        if not native:  # timed as asked: the point of a benchmark, but say why it is slow
+            print(f"las2 bench: note: {reason}; --amp bf16 runs without native instructions here", file=sys.stderr)
     options = {
         "height": height,
         "width": width,

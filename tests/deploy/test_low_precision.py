@@ -160,3 +160,18 @@ def test_cpu_flags_are_read_from_cpuinfo(tmp_path: Path):
     info.write_text("processor\t: 0\nflags\t\t: fpu avx512f amx_bf16 amx_tile\n\nprocessor\t: 1\nflags\t: fpu\n")
     assert {"avx512f", "amx_bf16"} <= cpu_flags(str(info))
     assert "fpu" in cpu_flags(str(info)) and cpu_flags(str(tmp_path / "missing")) == frozenset()
+
+
+def test_bench_says_why_bf16_autocast_is_slow_where_it_is_emulated(monkeypatch, capsys):
+    from las2.cli import main
+
+    argv = ["bench", "--model", "las2-s", "--device", "cpu", "--threads", "1", "--size", "32x64"]
+    argv += ["--runs", "1", "--warmup", "0", "--no-isolate", "--amp", "bf16"]
+    monkeypatch.setattr(precision_module, "cpu_bf16_support", _no_native_bf16)
+    assert main(argv) == 0
+    notes = [ln for ln in capsys.readouterr().err.splitlines() if "bf16" in ln]
+    reason = _no_native_bf16()[1]
+    assert notes == [f"las2 bench: note: {reason}; --amp bf16 runs without native instructions here"]
+    monkeypatch.setattr(precision_module, "cpu_bf16_support", lambda: (True, "native bf16 instructions: amx_bf16"))
+    assert main(argv) == 0
+    assert not [ln for ln in capsys.readouterr().err.splitlines() if "native instructions" in ln]
