@@ -15,7 +15,8 @@ Accuracy (shipped LAS2-S, the four ``real-mix`` pairs, against fp32): EPE 1.1757
 docs/deployment.md.
 
 CPUs without native bf16 instructions (AMX-BF16 or AVX512-BF16; oneDNN would emulate them, slower than
-fp32) fall back to fp32 with one :class:`PrecisionFallbackWarning`. ``int8`` is not offered: onnxruntime's
+fp32) fall back to fp32 with one :class:`PrecisionFallbackWarning`; so does training's ``amp: bf16``
+(:func:`resolve_training_amp`). ``int8`` is not offered: onnxruntime's
 static int8 quantisation was measured and did not pay (docs/deployment.md).
 """
 
