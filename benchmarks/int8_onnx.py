@@ -68,6 +68,14 @@ def calibration_pairs(root: Path, count: int) -> list[Path]:
     return [folders[i] for i in picks]
 
 
+def calibration_inputs(folders: list[Path], size: tuple[int, int]) -> list[dict[str, np.ndarray]]:
+    """The graph inputs of each pair folder: ``left``/``right`` 1×3×H×W float32 (0..255), fitted to ``size``."""
+    height, width = size
+    return [
+        {"left": _fitted(f / "im0.png", height, width), "right": _fitted(f / "im1.png", height, width)} for f in folders
+    ]
+
+
 def _fitted(path: Path, height: int, width: int) -> np.ndarray:
     from las2.data import formats
     from las2.deploy.sample import fit_to_size
@@ -77,8 +85,9 @@ def _fitted(path: Path, height: int, width: int) -> np.ndarray:
     return np.ascontiguousarray(image.transpose(2, 0, 1)[None])  # 1×3×H×W, 0..255
 
 
-def quantise(fp32_graph: Path, out: Path, scope: str, calib: list[Path], size: tuple[int, int]) -> Path:
-    """Write the ``scope`` int8 QDQ graph of ``fp32_graph`` to ``out`` (calibrated on the ``calib`` pairs)."""
+def quantise(fp32_graph: Path, out: Path, scope: str, calib: list[dict[str, np.ndarray]]) -> Path:
+    """Write the ``scope`` int8 QDQ graph of ``fp32_graph`` to ``out``, calibrated on the ``calib`` inputs
+    (:func:`calibration_inputs`)."""
     import onnx
     from onnxruntime.quantization import (
         CalibrationDataReader,
@@ -89,20 +98,12 @@ def quantise(fp32_graph: Path, out: Path, scope: str, calib: list[Path], size: t
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    height, width = size
-
     class Pairs(CalibrationDataReader):
         def __init__(self) -> None:
-            self.folders = iter(calib)
+            self.inputs = iter(calib)
 
         def get_next(self) -> dict[str, np.ndarray] | None:
-            folder = next(self.folders, None)
-            if folder is None:
-                return None
-            return {
-                "left": _fitted(folder / "im0.png", height, width),
-                "right": _fitted(folder / "im1.png", height, width),
-            }
+            return next(self.inputs, None)
 
     prepared = out.with_suffix(".pre.onnx")
     quant_pre_process(str(fp32_graph), str(prepared), skip_symbolic_shape=True)
@@ -137,15 +138,15 @@ class _Recorder:
         return result
 
 
-def evaluate_graph(path: Path, root: Path, threads: int) -> tuple[dict[str, float], list[np.ndarray]]:
-    """real-mix metrics of the graph at ``path`` (``las2 eval --onnx``) and its disparity per pair."""
+def evaluate_graph(path: Path, samples: list[dict], threads: int) -> tuple[dict[str, float], list[np.ndarray]]:
+    """real-mix metrics of the graph at ``path`` on the loaded ``samples`` (as ``las2 eval --onnx``) and its
+    disparity per pair."""
     from las2.deploy.onnx import OnnxMatcher
-    from las2.eval.benchmark_sets import load_benchmark
     from las2.eval.protocol import get_protocol
     from las2.eval.runner import evaluate
 
     recorder = _Recorder(OnnxMatcher(path, threads=threads))
-    result = evaluate(recorder, load_benchmark("real-mix", root), get_protocol("real-mix"), progress=False)
+    result = evaluate(recorder, samples, get_protocol("real-mix"), progress=False)
     metrics = result.to_dict()["metrics"]
     return {"epe": float(metrics["epe"]), "bad2.0": float(metrics["bad2.0"])}, recorder.disparities
 
@@ -170,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     import las2
     from las2.deploy.inference import optimize_for_inference
     from las2.deploy.onnx import OnnxMatcher, export_onnx
+    from las2.eval.benchmark_sets import load_benchmark
     from las2.eval.latency import cpu_name
 
     torch.set_num_threads(args.threads)
@@ -179,8 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         model = las2.StereoMatcher(args.model, weights=args.weights, optimize=False).model.eval()
         graphs = {"fp32": export_onnx(model, out / "fp32.onnx", *args.size, dynamic=True, opset=17)}
         calib = calibration_pairs(args.calib, args.calib_pairs)
+        calib_inputs = calibration_inputs(calib, args.size)  # read once, for every scope
         for scope in args.scope:
-            graphs[f"int8_{scope}"] = quantise(graphs["fp32"], out / f"int8_{scope}.onnx", scope, calib, args.size)
+            graphs[f"int8_{scope}"] = quantise(graphs["fp32"], out / f"int8_{scope}.onnx", scope, calib_inputs)
 
         report: dict[str, object] = {
             "model": args.model,
@@ -190,9 +193,10 @@ def main(argv: list[str] | None = None) -> int:
             "calibration_pairs": [p.name for p in calib],
             "graphs": {},
         }
+        samples = list(load_benchmark("real-mix", args.eval_root))  # read once, for every graph
         outputs = {}
         for name, path in graphs.items():
-            metrics, outputs[name] = evaluate_graph(path, args.eval_root, args.threads)
+            metrics, outputs[name] = evaluate_graph(path, samples, args.threads)
             report["graphs"][name] = {"real_mix": metrics}
         base = report["graphs"]["fp32"]["real_mix"]
         for name in graphs:
@@ -203,9 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             row["mean_abs_diff_px"] = round(float(np.mean([d.mean() for d in diffs])), 4)
             row["max_abs_diff_px"] = round(float(max(d.max() for d in diffs)), 2)
 
-        height, width = args.size
-        left = _fitted(calib[0] / "im0.png", height, width)
-        right = _fitted(calib[0] / "im1.png", height, width)
+        left, right = calib_inputs[0]["left"], calib_inputs[0]["right"]
         sessions = {name: OnnxMatcher(path, threads=args.threads).session for name, path in graphs.items()}
         fast = optimize_for_inference(model, inplace=True)
         left_t, right_t = torch.from_numpy(left), torch.from_numpy(right)

@@ -68,9 +68,9 @@ def test_quantise_puts_int8_only_where_the_scope_says(tmp_path: Path, benchmark_
     fp32 = tmp_path / "fp32.onnx"
     onnx.save(model, str(fp32))
     _write_pairs(tmp_path / "calib", ["a", "b"])
-    calib = q8.calibration_pairs(tmp_path / "calib", 2)
+    calib = q8.calibration_inputs(q8.calibration_pairs(tmp_path / "calib", 2), (32, 64))
 
-    out = q8.quantise(fp32, tmp_path / "int8.onnx", "encoder", calib, (32, 64))
+    out = q8.quantise(fp32, tmp_path / "int8.onnx", "encoder", calib)
     quantised = onnx.load(str(out))
     dequantised = {n.output[0] for n in quantised.graph.node if n.op_type == "DequantizeLinear"}
     conv_inputs = {n.name: set(n.input) for n in quantised.graph.node if n.op_type == "Conv"}

@@ -114,13 +114,11 @@ def run(args: argparse.Namespace) -> int:
     if any(height % size_multiple(m) or width % size_multiple(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
     amp = "fp16" if args.fp16 else args.amp
-    from las2.deploy.precision import cpu_bf16_support, resolve_precision
+    from las2.deploy.precision import emulated_bf16_note, resolve_precision
 
     precision = resolve_precision(args.precision, device)  # a fallback prints one las2: warning: line (las2.cli)
-    if amp == "bf16" and device == "cpu":
-        native, reason = cpu_bf16_support()
-        if not native:  # timed as asked: the point of a benchmark, but say why it is slow
-            print(f"las2 bench: note: {reason}; --amp bf16 runs without native instructions here", file=sys.stderr)
+    if device == "cpu" and (note := emulated_bf16_note(amp, "--amp bf16 runs without native instructions here")):
+        print(f"las2 bench: {note}", file=sys.stderr)  # timed as asked (a benchmark), but say why it is slow
     options = {
         "height": height,
         "width": width,

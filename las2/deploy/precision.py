@@ -90,6 +90,19 @@ def cpu_bf16_support() -> tuple[bool, str]:
     return False, "this CPU has neither AMX-BF16 nor AVX512-BF16 (oneDNN would emulate bf16, slower than fp32)"
 
 
+def _bf16_falls_back(device: str, message: str, warn: bool) -> bool:
+    """Whether bf16 asked for on ``device`` runs in fp32 instead (a CPU without native bf16); if ``warn``, one
+    :class:`PrecisionFallbackWarning` with ``message`` followed by the reason. CUDA devices keep bf16."""
+    if str(device).split(":")[0] != "cpu":
+        return False
+    native, reason = cpu_bf16_support()
+    if native:
+        return False
+    if warn:
+        warnings.warn(f"{message}: {reason}", PrecisionFallbackWarning, stacklevel=3)
+    return True
+
+
 def resolve_precision(precision: str | None, device: str = "cpu") -> str:
     """The precision inference will use: ``precision``, or ``"fp32"`` with one warning where bf16 is not native.
 
@@ -98,11 +111,8 @@ def resolve_precision(precision: str | None, device: str = "cpu") -> str:
         device: ``"cpu"``, ``"cuda"``, ``"cuda:N"``; CUDA devices take bf16 as asked.
     """
     precision = check_precision(precision)
-    if precision == "bf16" and str(device).split(":")[0] == "cpu":
-        native, reason = cpu_bf16_support()
-        if not native:
-            warnings.warn(f"precision bf16 falls back to fp32: {reason}", PrecisionFallbackWarning, stacklevel=2)
-            return "fp32"
+    if precision == "bf16" and _bf16_falls_back(device, "precision bf16 falls back to fp32", warn=True):
+        return "fp32"
     return precision
 
 
@@ -114,22 +124,20 @@ def resolve_training_amp(amp: str, device: str = "cpu", warn: bool = True) -> st
     against 1.26 s in fp32 on 2 AVX2 cores (``python benchmarks/train_step.py --variants fp32 bf16``). CUDA
     devices and the other modes are returned as given.
     """
-    if amp != "bf16" or str(device).split(":")[0] != "cpu":
-        return amp
-    native, reason = cpu_bf16_support()
-    if native:
-        return amp
-    if warn:
-        warnings.warn(f"amp bf16 falls back to fp32 for training: {reason}", PrecisionFallbackWarning, stacklevel=2)
-    return "none"
+    if amp == "bf16" and _bf16_falls_back(device, "amp bf16 falls back to fp32 for training", warn):
+        return "none"
+    return amp
 
 
-def emulated_bf16_note(precision: str = "bf16") -> str | None:
+def emulated_bf16_note(
+    precision: str = "bf16",
+    what: str = "bf16 here runs without native instructions (the las2 commands and API use fp32)",
+) -> str | None:
     """A one-line note for tools that run ``precision`` directly (benchmarks, without :func:`resolve_precision`):
-    for bf16 where the CPU has no native bf16; None otherwise."""
+    ``note: <reason>; <what>`` for bf16 where the CPU has no native bf16; None otherwise."""
     if precision != "bf16":
         return None
     native, reason = cpu_bf16_support()
     if native:
         return None
-    return f"note: {reason}; bf16 here runs without native instructions (the las2 commands and API use fp32)"
+    return f"note: {reason}; {what}"
