@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+EDGE_MASK_CHOICES = ("image", "disparity", "none")  # las2.train.pseudo_label.EDGE_MASKS, without its numpy import
+
 NAME = "pseudo-label"
 HELP = "write teacher disparities and validity masks for unlabeled stereo pairs (training stage 3)"
 DESCRIPTION = """\
@@ -13,7 +15,9 @@ disp1.pfm (right disparity, by the horizontal-flip trick), mask0.png (255 = kept
 mask0_lr.png, mask0_edge.png, mask0_sky.png, plus OUT/pseudo_labels.json / .tsv with the kept-pixel fraction
 of every mask. Masks: M_LR keeps |D_L - W(D_R, D_L)| < 1 px; M_edge drops pixels whose disparity gradient is
 above its 90th percentile where the image gradient is below its 90th percentile, then erodes (3x3); M_sky
-comes from --sky DIR (non-zero = sky) or a built-in heuristic.
+comes from --sky DIR (non-zero = sky) or a built-in heuristic. --edge-mask disparity drops the top 10 % of
+disparity gradients whatever the image does; --edge-mask none keeps depth edges (for a classical teacher such
+as SGBM, which does not blur them; the left-right check catches most of its boundary errors).
 
 Teachers: a LAS2 model with weights (--teacher las2-m --weights LAS2_M.pth), a `las2 train` checkpoint
 (--teacher runs/x/last.pt), OpenCV SGBM (--teacher sgbm), or a folder of disparities written by another
@@ -36,6 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr-threshold", type=float, default=1.0, help="M_LR threshold in px (default 1)")
     parser.add_argument("--percentile", type=float, default=90.0, help="M_edge gradient percentile (default 90)")
     parser.add_argument("--erosion", type=int, default=3, help="M_edge erosion kernel size (default 3)")
+    parser.add_argument(
+        "--edge-mask",
+        choices=EDGE_MASK_CHOICES,
+        default="image",
+        help="M_edge rule: image (the paper's, default), disparity, or none",
+    )
     parser.add_argument("--png-scale", type=float, default=256.0, help="uint16 PNG scale of a teacher folder")
     parser.add_argument("--limit", type=int, default=None, help="label at most this many pairs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -70,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         lr_threshold=args.lr_threshold,
         percentile=args.percentile,
         erosion=args.erosion,
+        edge=args.edge_mask,
         progress=not args.no_progress,
         limit=args.limit,
     )

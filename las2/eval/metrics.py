@@ -117,3 +117,47 @@ def image_stats(
         bad_counts={float(t): int(np.count_nonzero(err > t)) for t in thresholds},
         d1_count=int(np.count_nonzero(d1_outliers(err, g))),
     )
+
+
+BAND_RADIUS_PX = 3
+"""Half-width of the boundary band: pixels within this many px (Chebyshev distance) of a depth discontinuity."""
+DISCONTINUITY_JUMP_PX = 2.0
+"""Two 4-neighbours with valid ground truth whose disparities differ by more than this (px) mark a discontinuity."""
+BAND_THRESHOLD_PX = 2.0
+"""The bad-X threshold (px) that ``las2 eval`` reports in the boundary band, beside the band's EPE."""
+
+
+def discontinuity_band(
+    gt: Any, valid: Any | None = None, radius: int = BAND_RADIUS_PX, jump: float = DISCONTINUITY_JUMP_PX
+) -> np.ndarray:
+    """The boundary band of a ground-truth disparity: bool H×W, True within ``radius`` px of a discontinuity.
+
+    ``gt``: H×W px (inf/NaN/≤0 = unknown); ``valid``: optional bool H×W of usable ground truth. A discontinuity
+    lies between two horizontally or vertically adjacent pixels that both have valid ground truth differing by
+    more than ``jump`` px; both pixels are marked, and the mark is dilated by a (2·radius+1)² square. Where the
+    ground truth is sparse (KITTI's LiDAR) only the jumps between measured neighbours count.
+    """
+    g = _to_numpy(gt).astype(np.float64)
+    g = g.reshape(g.shape[-2:])
+    known = np.isfinite(g) & (g > 0)
+    if valid is not None:
+        known &= _to_numpy(valid).astype(bool).reshape(g.shape)
+    g = np.where(known, g, 0.0)
+    edge = np.zeros(g.shape, dtype=bool)
+    jx = known[:, 1:] & known[:, :-1] & (np.abs(g[:, 1:] - g[:, :-1]) > jump)
+    jy = known[1:, :] & known[:-1, :] & (np.abs(g[1:, :] - g[:-1, :]) > jump)
+    edge[:, 1:] |= jx
+    edge[:, :-1] |= jx
+    edge[1:, :] |= jy
+    edge[:-1, :] |= jy
+    if radius <= 0 or not edge.any():
+        return edge
+    h, w = edge.shape
+    padded = np.pad(edge, radius)
+    rows = np.zeros((h + 2 * radius, w), dtype=bool)
+    for dx in range(2 * radius + 1):
+        rows |= padded[:, dx : dx + w]
+    band = np.zeros((h, w), dtype=bool)
+    for dy in range(2 * radius + 1):
+        band |= rows[dy : dy + h]
+    return band

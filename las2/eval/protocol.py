@@ -101,6 +101,10 @@ def get_protocol(name: str, max_disp: float | None = None) -> Protocol:
 
 def metric_label(key: str) -> str:
     """Human label of a metric key: ``d1`` → ``D1 (%)``, ``bad2.0`` → ``Bad 2.0 (%)``, ``epe`` → ``EPE (px)``."""
+    if key.startswith("band_"):
+        from las2.eval.metrics import BAND_RADIUS_PX
+
+        return f"{metric_label(key.removeprefix('band_'))} within {BAND_RADIUS_PX} px of a depth edge"
     if key == "d1":
         return "D1 (%)"
     if key == "epe":

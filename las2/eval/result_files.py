@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from las2.eval.metrics import BAND_RADIUS_PX, DISCONTINUITY_JUMP_PX
 from las2.eval.protocol import metric_label
 
 BENCHMARK_ORDER = (
@@ -66,11 +67,13 @@ def markdown_tables(results: Sequence[dict[str, Any]]) -> str:
     titles = {r["dataset"]: (r["title"], r["protocol"]["headline"]) for r in results}
     models = list(dict.fromkeys(r["model"] for r in results))
     lines = []
-    for which in ("headline", "epe"):
+    band_key = "band_bad2.0"
+    has_band = any(r["metrics"].get(band_key) is not None for r in results)
+    for which in ("headline", "epe", band_key) if has_band else ("headline", "epe"):
         header = ["Model"]
         for dataset, group in cols:
             title, headline = titles[dataset]
-            label = metric_label(headline if which == "headline" else "epe")
+            label = metric_label(headline if which == "headline" else which)
             suffix = f" {group}" if group is not None else (f" {ALL}" if _has_groups(cols, dataset) else "")
             header.append(f"{title}{suffix} {label}")
         lines.append("| " + " | ".join(header) + " |")
@@ -98,6 +101,14 @@ def summary_text(result: dict[str, Any]) -> str:
     for group, g in (result.get("groups") or {}).items():
         vals = ", ".join(f"{metric_label(k)} {_fmt(g['metrics'].get(k))}" for k in proto["metrics"])
         lines.append(f"  {group} ({g['images']} images): {vals}")
+    band = result["metrics"].get("band_bad2.0")
+    if band is not None:
+        n_band = sum(1 for row in result.get("per_image", []) if row.get("band_pixels"))
+        lines.append(
+            f"  boundary band (within {BAND_RADIUS_PX} px of a ground-truth depth jump over"
+            f" {DISCONTINUITY_JUMP_PX:g} px, {n_band} images):"
+            f" Bad 2.0 {_fmt(band)}, EPE {_fmt(result['metrics'].get('band_epe'))} (mean over images)"
+        )
     scope = "all valid"
     if proto["non_occluded_only"]:
         missing = c.get("nonocc_mask_missing", 0)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import DatasetError, InputError
-from las2.eval.metrics import ImageStats, image_stats
+from las2.eval.metrics import BAND_THRESHOLD_PX, ImageStats, discontinuity_band, image_stats
 from las2.eval.protocol import IMAGE_MEAN, POOLED, Protocol
 
 
@@ -156,12 +156,24 @@ def metric_keys(protocol: Protocol) -> list[str]:
     return keys
 
 
-def aggregate(stats: Sequence[ImageStats], protocol: Protocol) -> dict[str, dict[str, float]]:
+BAND_KEYS = (f"band_bad{BAND_THRESHOLD_PX:.1f}", "band_epe")
+"""Boundary-band metric keys: Bad 2.0 and EPE on the scored pixels within ``BAND_RADIUS_PX`` of a depth jump."""
+
+
+def _band_value(stats: ImageStats, key: str) -> float:
+    return _metric_value(stats, key.removeprefix("band_"))
+
+
+def aggregate(
+    stats: Sequence[ImageStats], protocol: Protocol, band: Sequence[ImageStats] | None = None
+) -> dict[str, dict[str, float]]:
     """Aggregate per-image statistics: ``{"metrics", "pooled", "image_mean"}``, each ``{metric: value}``.
 
     Pooled: over the pixels of all images together. Image mean: unweighted mean over images that have at
     least one scored pixel. ``metrics`` picks, per metric, the protocol's aggregation (pooled for metrics
-    the protocol does not name).
+    the protocol does not name). ``band``: per-image statistics of the boundary band
+    (:func:`las2.eval.metrics.discontinuity_band`); its keys (``BAND_KEYS``) are averaged over the images
+    that have a band, in ``metrics`` as in ``image_mean``, and left out where no image has one.
     """
     scored = [s for s in stats if s.n > 0]
     thresholds = protocol.thresholds
@@ -178,6 +190,18 @@ def aggregate(stats: Sequence[ImageStats], protocol: Protocol) -> dict[str, dict
         image_mean[key] = float(np.mean(values)) if values else float("nan")
         how = protocol.aggregation.get(key, POOLED)
         chosen[key] = image_mean[key] if how == IMAGE_MEAN else pooled[key]
+    in_band = [s for s in band or () if s.n > 0]
+    if in_band:
+        band_total = ImageStats(
+            n=sum(s.n for s in in_band),
+            abs_err_sum=sum(s.abs_err_sum for s in in_band),
+            bad_counts={BAND_THRESHOLD_PX: sum(s.bad_counts[BAND_THRESHOLD_PX] for s in in_band)},
+            d1_count=sum(s.d1_count for s in in_band),
+        )
+        for key in BAND_KEYS:
+            pooled[key] = _band_value(band_total, key)
+            values = [_band_value(s, key) for s in in_band]
+            image_mean[key] = chosen[key] = float(np.mean(values)) if values else float("nan")
     return {"metrics": chosen, "pooled": pooled, "image_mean": image_mean}
 
 
@@ -222,6 +246,8 @@ def evaluate(
     counts["nonocc_mask_missing"] = 0
     stats_by_group: dict[str, list[ImageStats]] = {}
     all_stats: list[ImageStats] = []
+    band_by_group: dict[str, list[ImageStats]] = {}
+    all_band: list[ImageStats] = []
     total = len(dataset) if hasattr(dataset, "__len__") else None
     if limit is not None and total is not None:
         total = min(total, limit)
@@ -259,6 +285,7 @@ def evaluate(
                     f"{model_name} returned a disparity of shape {pred.shape} for {name}, expected {gt.shape}"
                 )
             stats = image_stats(pred, gt, mask, protocol.thresholds)
+            band = image_stats(pred, gt, mask & discontinuity_band(gt, mask), (BAND_THRESHOLD_PX,))
             if stats.n == 0:
                 counts["no_scored_pixels"] += 1
             counts["evaluated"] += 1
@@ -268,13 +295,17 @@ def evaluate(
                 row[protocol.group_by] = group
             row.update({"height": int(gt.shape[0]), "width": int(gt.shape[1]), "scored_pixels": stats.n})
             row.update({k: _metric_value(stats, k) for k in keys})
+            row["band_pixels"] = band.n
+            row.update({k: _band_value(band, k) for k in BAND_KEYS})
             if confidence_eval is not None:
                 row.update(confidence_eval.add(name, output, pred, gt, mask))
             row["predict_ms"] = elapsed_ms
             result.rows.append(row)
             all_stats.append(stats)
+            all_band.append(band)
             if group is not None:
                 stats_by_group.setdefault(group, []).append(stats)
+                band_by_group.setdefault(group, []).append(band)
             if image_dir is not None:
                 _save_images(image_dir, _safe_filename(f"{index:04d}_{name}"), pred, gt, mask, protocol)
             if on_image is not None:
@@ -284,10 +315,11 @@ def evaluate(
                 break
     finally:
         bar.close()
-    agg = aggregate(all_stats, protocol)
+    agg = aggregate(all_stats, protocol, all_band)
     result.metrics, result.pooled, result.image_mean = agg["metrics"], agg["pooled"], agg["image_mean"]
     for group, group_stats in sorted(stats_by_group.items()):
-        result.groups[group] = {"images": len(group_stats), **aggregate(group_stats, protocol)}
+        group_band = band_by_group[group]
+        result.groups[group] = {"images": len(group_stats), **aggregate(group_stats, protocol, group_band)}
     incomplete = getattr(dataset, "incomplete", None)  # pairs the dataset left out for a missing file
     if incomplete is not None:
         counts["incomplete_pairs_skipped"] = len(incomplete)

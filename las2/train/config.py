@@ -101,7 +101,13 @@ class OptimSection:
 
 @dataclass
 class LossSection:
-    """See :mod:`las2.train.losses`. ``clamp``: stage-3 τ (px). ``feature_levels``: stage-2 levels (None = all)."""
+    """See :mod:`las2.train.losses`. ``clamp``: stage-3 τ (px). ``feature_levels``: stage-2 levels (None = all).
+
+    ``smoothness`` and ``photometric`` weight the losses of :mod:`las2.train.unlabeled_losses` on the
+    pseudo-labelled (real) samples of a batch; 0 turns a term off. ``smoothness_edge_scale`` is its α,
+    ``photometric_ssim`` the SSIM share of the photometric error. The photometric term skips samples whose two
+    views were recoloured differently (asymmetric photometric augmentation).
+    """
 
     type: str = "auto"
     aux_weight: float = 0.0
@@ -110,6 +116,10 @@ class LossSection:
     disparity_weight: float = 1.0
     feature_weight: float = 1.0
     feature_levels: list[int] | None = None
+    smoothness: float = 0.0
+    smoothness_edge_scale: float = 10.0
+    photometric: float = 0.0
+    photometric_ssim: float = 0.85
 
 
 @dataclass

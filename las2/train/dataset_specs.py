@@ -6,7 +6,8 @@ A spec is a mapping ``{name, root, repeat, label, protocol, …options}``:
   ``height``, ``width``, ``seed`` and :func:`las2.data.synthetic.render_pair` keywords);
 - ``name: pseudo`` → :class:`PseudoLabelDataset`: the pairs of ``root`` (read with the ``folder`` dataset,
   or ``pairs: <dataset name>``) plus the ``las2 pseudo-label`` output in ``labels``; with ``teacher: sgbm`` (or
-  any ``las2 pseudo-label --teacher`` value) missing labels are written first (:func:`label_if_missing`);
+  any ``las2 pseudo-label --teacher`` value) missing labels are written first (:func:`label_if_missing`), with
+  the mask options of ``label_policy`` (e.g. ``{edge: none}``; a folder labelled otherwise is refused);
   ``cache: true`` keeps the decoded pairs in memory;
 - anything else → :func:`las2.data.build_dataset` ``(name, root, **options)``.
 
@@ -81,14 +82,18 @@ class PseudoLabelDataset:
             raise DatasetError(
                 f"pseudo-label of pair {pair_index} is {disp.shape}, image is {sample['left'].shape[:2]}"
             )
-        sample.update(disparity=disp, valid=keep, nonocc=None)
+        meta = dict(sample.get("meta") or {})
+        meta["pseudo_label"] = True  # the losses for unlabeled pixels apply to these samples
+        sample.update(disparity=disp, valid=keep, nonocc=None, meta=meta)
         return sample
 
 
-def label_if_missing(pairs: Any, labels: str | Path, teacher: str) -> bool:
+def label_if_missing(pairs: Any, labels: str | Path, teacher: str, policy: dict[str, Any] | None = None) -> bool:
     """Write ``las2 pseudo-label`` output for ``pairs`` into ``labels`` with ``teacher`` (``sgbm``, a model
     checkpoint, …) unless the folder already holds a label index covering every pair. Returns True if it labelled.
 
+    ``policy``: mask options of :func:`las2.train.pseudo_label.generate_pseudo_labels` (``edge``,
+    ``lr_threshold``, ``percentile``, ``erosion``, ``sky``); a folder written with another policy is refused.
     The labels are written to a temporary sibling folder and renamed into place, so an interrupted run or a
     second process labelling at the same time never leaves a half-written folder behind.
     """
@@ -96,15 +101,17 @@ def label_if_missing(pairs: Any, labels: str | Path, teacher: str) -> bool:
     import shutil
     import tempfile
 
-    from las2.train.pseudo_label import generate_pseudo_labels, make_teacher, read_label_index
+    from las2.train.pseudo_label import check_label_policy, generate_pseudo_labels, make_teacher, read_label_index
 
     target = Path(labels)
+    policy = dict(policy or {})
     if target.is_dir() and len(read_label_index(target)) >= len(pairs):
+        check_label_policy(target, policy)
         return False
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
-        generate_pseudo_labels(pairs, make_teacher(teacher), tmp, progress=False)
+        generate_pseudo_labels(pairs, make_teacher(teacher), tmp, progress=False, **policy)
         if target.is_dir():
             shutil.rmtree(target)
         try:
@@ -142,12 +149,17 @@ def build_dataset_from_spec(spec: dict[str, Any]) -> Any:
     if name == "pseudo":
         labels = spec.pop("labels", None)
         teacher = spec.pop("teacher", None)
+        policy = spec.pop("label_policy", None)
         cache = bool(spec.pop("cache", False))
         if not labels or root is None:
             raise InputError("a 'pseudo' dataset needs 'root' (the image pairs) and 'labels' (pseudo-label folder)")
         pairs = build_dataset(str(spec.pop("pairs", "folder")), root, **spec)
         if teacher is not None:
-            label_if_missing(pairs, labels, str(teacher))
+            label_if_missing(pairs, labels, str(teacher), policy)
+        elif policy:
+            from las2.train.pseudo_label import check_label_policy
+
+            check_label_policy(Path(labels), dict(policy))
         return PseudoLabelDataset(pairs, labels, cache=cache)
     if root is None:
         raise InputError(f"dataset {name!r} needs a 'root' folder")

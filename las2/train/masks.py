@@ -11,6 +11,9 @@ pixels of the image they belong to (left-view disparity for the left image, righ
   an image whose 90th gradient percentile is 0 (large flat areas) still counts its flat pixels as low.
   Gradients are central differences (``numpy.gradient``, one-sided at the border) of the disparity and of the grey image
   (mean of R, G, B in 0..255); ``‖·‖₁ = |∂x| + |∂y|``. The erosion treats pixels outside the image as kept.
+- :func:`disparity_edge_mask`: a variant for classical teachers (no image term): drops pixels whose disparity
+  gradient is above its per-image percentile, then erodes the kept mask the same way.
+- :func:`agreement_mask`: keeps pixels where two disparities of the same view agree within a tolerance.
 - :func:`sky_mask_heuristic` (M_sky, built-in): see its docstring. A user-supplied sky mask (for example a
   segmentation model's output) replaces it in :mod:`las2.train.pseudo_label`.
 """
@@ -93,6 +96,20 @@ def edge_mask(disp: np.ndarray, image: np.ndarray, percentile: float = 90.0, ero
     t_i = np.percentile(g_i, percentile)
     drop = (g_d > t_d) & (g_i <= t_i)  # "≤": in flat images the percentile is 0 and ties must count as low
     return erode(~drop, erosion)
+
+
+def disparity_edge_mask(disp: np.ndarray, percentile: float = 90.0, erosion: int = 3) -> np.ndarray:
+    """Drop ``‖∇D‖₁ > P(‖∇D‖₁)`` whatever the image does, then erode the kept mask (bool H×W, True = kept)."""
+    g_d = gradient_l1(np.where(np.isfinite(disp), disp, 0.0))
+    return erode(g_d <= np.percentile(g_d, percentile), erosion)
+
+
+def agreement_mask(disp_a: np.ndarray, disp_b: np.ndarray, tolerance: float = 1.0) -> np.ndarray:
+    """True where both disparities (float32 H×W px) are finite and ``|D_a − D_b| < tolerance`` px."""
+    if disp_a.shape != disp_b.shape:
+        raise ValueError(f"disparity shapes differ: {disp_a.shape} vs {disp_b.shape}")
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(disp_a) & np.isfinite(disp_b) & (np.abs(disp_a - disp_b) < tolerance)
 
 
 def box_mean(a: np.ndarray, size: int) -> np.ndarray:

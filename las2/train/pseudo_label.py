@@ -34,6 +34,9 @@ from las2.errors import DatasetError, InputError
 from las2.train import masks as M
 
 MASK_NAMES = ("lr", "edge", "sky", "final")
+EDGE_MASKS = ("image", "disparity", "none")
+"""``edge`` choices of :func:`compute_masks`: the paper's M_edge (``image``, for network teachers that blur
+depth edges), :func:`las2.train.masks.disparity_edge_mask` (``disparity``), or no edge mask (``none``)."""
 _DISP_EXTS = (".pfm", ".npy", ".png")
 
 
@@ -178,15 +181,24 @@ def compute_masks(
     lr_threshold: float = 1.0,
     percentile: float = 90.0,
     erosion: int = 3,
+    edge: str = "image",
 ) -> dict[str, np.ndarray]:
     """The masks of one pair (bool H×W, True = kept): ``lr``, ``edge``, ``sky`` and ``final``.
 
     ``sky``: ``"heuristic"`` (:func:`las2.train.masks.sky_mask_heuristic`), ``"none"``/None (keep all), a
-    folder of user sky masks, or a bool H×W *sky* array. ``final = finite ∧ D_L > 0 ∧ lr ∧ edge ∧ sky``.
+    folder of user sky masks, or a bool H×W *sky* array. ``edge``: one of :data:`EDGE_MASKS`.
+    ``final = finite ∧ D_L > 0 ∧ lr ∧ edge ∧ sky``.
     """
     shape = d_left.shape
     lr = M.lr_consistency_mask(d_left, d_right, lr_threshold) if d_right is not None else np.ones(shape, bool)
-    edge = M.edge_mask(d_left, left, percentile, erosion)
+    if edge == "image":
+        edge_keep = M.edge_mask(d_left, left, percentile, erosion)
+    elif edge == "disparity":
+        edge_keep = M.disparity_edge_mask(d_left, percentile, erosion)
+    elif edge == "none":
+        edge_keep = np.ones(shape, bool)
+    else:
+        raise InputError(f"unknown edge mask {edge!r}; choose one of: {', '.join(EDGE_MASKS)}")
     if isinstance(sky, np.ndarray):
         keep_sky = ~sky.astype(bool)
     elif sky is None or str(sky) == "none":
@@ -197,7 +209,7 @@ def compute_masks(
         keep_sky = _read_sky(Path(sky), name, shape)
     with np.errstate(invalid="ignore"):
         base = np.isfinite(d_left) & (d_left > 0)
-    return {"lr": lr, "edge": edge, "sky": keep_sky, "final": base & lr & edge & keep_sky}
+    return {"lr": lr, "edge": edge_keep, "sky": keep_sky, "final": base & lr & edge_keep & keep_sky}
 
 
 # ----------------------------------------------------------------------------------------------- driver
@@ -244,10 +256,14 @@ def generate_pseudo_labels(
     lr_threshold: float = 1.0,
     percentile: float = 90.0,
     erosion: int = 3,
+    edge: str = "image",
     progress: bool = True,
     limit: int | None = None,
 ) -> PseudoLabelReport:
-    """Label every pair of ``pairs`` (sample dicts with ``left``/``right`` uint8 H×W×3) and write the files."""
+    """Label every pair of ``pairs`` (sample dicts with ``left``/``right`` uint8 H×W×3) and write the files.
+
+    ``sky``, ``lr_threshold``, ``percentile``, ``erosion`` and ``edge`` go to :func:`compute_masks`; they are
+    recorded in ``pseudo_labels.json`` (``policy``)."""
     from tqdm.auto import tqdm
 
     from las2.data import formats
@@ -279,6 +295,7 @@ def generate_pseudo_labels(
                 lr_threshold=lr_threshold,
                 percentile=percentile,
                 erosion=erosion,
+                edge=edge,
             )
             folder = out / name
             folder.mkdir(parents=True, exist_ok=True)
@@ -296,12 +313,47 @@ def generate_pseudo_labels(
             bar.set_postfix(kept=f"{row['final']:.2f}")
     finally:
         bar.close()
-    (out / "pseudo_labels.json").write_text(json.dumps(report.to_dict(), indent=2), encoding="utf-8")
+    policy = {"edge": edge, "lr_threshold": lr_threshold, "percentile": percentile, "erosion": erosion}
+    policy["sky"] = str(sky)
+    (out / "pseudo_labels.json").write_text(
+        json.dumps({**report.to_dict(), "policy": policy}, indent=2), encoding="utf-8"
+    )
     lines = ["name\t" + "\t".join(MASK_NAMES)]
     lines += [r["name"] + "\t" + "\t".join(f"{r[k]:.4f}" for k in MASK_NAMES) for r in report.rows]
     lines.append("MEAN\t" + "\t".join(f"{v:.4f}" for v in report.means().values()))
     (out / "pseudo_labels.tsv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     return report
+
+
+DEFAULT_POLICY = {"edge": "image", "lr_threshold": 1.0, "percentile": 90.0, "erosion": 3, "sky": "heuristic"}
+"""The mask options :func:`generate_pseudo_labels` uses by default (the paper's masks)."""
+
+
+def check_label_policy(labels: str | Path, policy: dict[str, Any]) -> None:
+    """Refuse a label folder whose recorded mask options (``pseudo_labels.json``'s ``policy``; folders without
+    one were written with :data:`DEFAULT_POLICY`) differ from the options in ``policy``."""
+    unknown = set(policy) - set(DEFAULT_POLICY)
+    if unknown:
+        raise InputError(f"unknown label_policy option(s) {sorted(unknown)}; known: {', '.join(DEFAULT_POLICY)}")
+    path = Path(labels) / "pseudo_labels.json"
+    recorded = dict(DEFAULT_POLICY)
+    if path.is_file():
+        try:
+            recorded.update(json.loads(path.read_text(encoding="utf-8")).get("policy") or {})
+        except ValueError as exc:
+            raise DatasetError(f"cannot read {path}: {exc}") from None
+    wanted = {**DEFAULT_POLICY, **policy}
+    differ = {k: (recorded[k], wanted[k]) for k in wanted if not _same_option(recorded[k], wanted[k])}
+    if differ:
+        said = ", ".join(f"{k} {a!r} (asked {b!r})" for k, (a, b) in differ.items())
+        raise DatasetError(f"{labels} was labelled with other mask options: {said}; choose another labels folder")
+
+
+def _same_option(a: Any, b: Any) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
 
 
 def read_label_index(labels: str | Path) -> dict[int, str]:

@@ -350,6 +350,7 @@ class Trainer:
             denom=denom,
         )
         parts = {f"disp_{k}": v for k, v in parts.items()}
+        loss = loss + self._unlabeled_terms(batch, out.predictions[0], parts)
         if stage2:
             assert t_out is not None and out.features_left is not None and out.features_right is not None
             lv = cfg.loss.feature_levels
@@ -360,6 +361,32 @@ class Trainer:
             parts["feature"] = feat.detach() / self.accumulation
             loss = cfg.loss.disparity_weight * loss + cfg.loss.feature_weight * feat / self.accumulation
         return loss, parts, out
+
+    def _unlabeled_terms(self, batch: dict[str, Any], disp: torch.Tensor, parts: dict[str, torch.Tensor]) -> Any:
+        """``loss.smoothness`` and ``loss.photometric`` terms on the batch's pseudo-labelled samples (0 when off).
+
+        Each is a mean over its micro-batch, divided by the accumulation count, so a step averages it over
+        micro-batches (and DDP over processes) like one large batch of equal parts.
+        """
+        lc = self.cfg.loss
+        if not (lc.smoothness or lc.photometric):
+            return 0.0
+        from las2.train.unlabeled_losses import edge_aware_smoothness, photometric_loss
+
+        metas = batch.get("meta") or [{}] * disp.shape[0]
+        real = torch.tensor([float(bool(m.get("pseudo_label"))) for m in metas], device=disp.device)
+        total: Any = 0.0
+        if lc.smoothness:
+            smooth = edge_aware_smoothness(disp, batch["left"], edge_scale=lc.smoothness_edge_scale, weight=real)
+            parts["smoothness"] = smooth.detach() / self.accumulation
+            total = total + lc.smoothness * smooth / self.accumulation
+        if lc.photometric:
+            same_colour = [not (m.get("photometric") or {}).get("asymmetric", False) for m in metas]
+            w = real * torch.tensor([float(v) for v in same_colour], device=disp.device)
+            photo = photometric_loss(disp, batch["left"], batch["right"], ssim_weight=lc.photometric_ssim, weight=w)
+            parts["photometric"] = photo.detach() / self.accumulation
+            total = total + lc.photometric * photo / self.accumulation
+        return total
 
     def _step(self, step: int) -> dict[str, float]:
         world = self.info.world_size

@@ -84,3 +84,23 @@ def test_image_stats_counts():
     assert s.epe == pytest.approx(epe(PRED, GT))
     assert s.bad(1.0) == pytest.approx(75.0)
     assert s.d1 == pytest.approx(25.0)
+
+
+def test_discontinuity_band_marks_pixels_near_depth_jumps_only():
+    from las2.eval.metrics import discontinuity_band
+
+    gt = np.full((9, 16), 8.0, np.float32)
+    gt[:, 8:] = 12.0  # a 4 px jump between x = 7 and 8
+    band = discontinuity_band(gt, radius=2)
+    # the two pixels beside the jump (x = 7, 8), each widened by 2 px
+    assert band[:, 5:11].all() and not band[:, :5].any() and not band[:, 11:].any()
+    assert not discontinuity_band(gt, jump=4.0).any()  # a jump must exceed the threshold
+    assert discontinuity_band(gt, radius=0)[:, 7:9].all() and discontinuity_band(gt, radius=0).sum() == 18
+    slope = np.tile(np.arange(16, dtype=np.float32), (9, 1))  # 1 px per pixel: smooth, no discontinuity
+    assert not discontinuity_band(slope).any()
+    sparse = gt.copy()
+    sparse[:, 7] = 0.0  # unknown between the two sides: neighbours are not both measured, no jump
+    assert not discontinuity_band(sparse).any()
+    valid = np.ones_like(gt, bool)
+    valid[:, 8] = False
+    assert not discontinuity_band(gt, valid).any()

@@ -227,3 +227,39 @@ def test_pairs_left_out_by_the_dataset_are_reported():
     res = evaluate(QueueMatcher(preds), data, get_protocol("kitti2015"), progress=False)
     assert res.counts["incomplete_pairs_skipped"] == 1
     assert "left out 1 pair(s)" in summary_text(res.to_dict())
+
+
+def test_boundary_band_metrics_in_rows_json_markdown_and_csv(tmp_path):
+    step = np.full((12, 20), 10.0, np.float32)
+    step[:, 10:] = 30.0  # one depth edge between x = 9 and 10: the band is x = 6..13 (radius 3)
+    flat = np.full((12, 20), 10.0, np.float32)  # no discontinuity: no band
+    pred = step.copy()
+    pred[:, 7:10] = 30.0  # the foreground fattened by 3 px: 3 of the 8 band columns are 20 px off
+    pred[:, 0] = 13.0  # one interior column 3 px off
+    samples = [_sample(step, "step"), _sample(flat, "flat")]
+    proto = get_protocol("middlebury-h")
+    result = evaluate(QueueMatcher([pred, flat]), ListDataset(samples), proto, progress=False)
+    row_step, row_flat = result.rows
+    assert row_step["band_pixels"] == 12 * 8 and row_flat["band_pixels"] == 0
+    assert row_step["band_bad2.0"] == pytest.approx(100 * 3 / 8)
+    assert row_step["band_epe"] == pytest.approx(20 * 3 / 8)
+    assert row_step["bad2.0"] == pytest.approx(100 * 4 / 20)  # the whole image: band and interior
+    assert np.isnan(row_flat["band_bad2.0"])
+    # averaged over the images that have a band only
+    assert result.metrics["band_bad2.0"] == pytest.approx(100 * 3 / 8)
+    assert result.pooled["band_epe"] == pytest.approx(20 * 3 / 8)
+    paths = write_all(result.to_dict(), tmp_path)
+    doc = json.loads(paths["json"].read_text())
+    assert doc["metrics"]["band_bad2.0"] == pytest.approx(100 * 3 / 8) and doc["per_image"][1]["band_epe"] is None
+    md = paths["markdown"].read_text()
+    assert "Bad 2.0 (%) within 3 px of a depth edge" in md and "37.50" in md
+    assert "boundary band (within 3 px of a ground-truth depth jump over 2 px, 1 images)" in md
+    with paths["csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0]["band_bad2.0"] != "" and float(rows[0]["band_pixels"]) == 96
+
+
+def test_no_band_metrics_where_no_image_has_a_depth_edge():
+    flat = np.full((8, 8), 5.0, np.float32)
+    result = evaluate(QueueMatcher([flat]), ListDataset([_sample(flat, "f")]), get_protocol("eth3d"), progress=False)
+    assert "band_bad2.0" not in result.metrics and "Bad 2.0 (%) within" not in markdown_tables([result.to_dict()])

@@ -112,3 +112,26 @@ def test_kept_fraction(fraction):
     mask = np.zeros(100, bool)
     mask[: int(fraction * 100)] = True
     assert M.kept_fraction(mask) == pytest.approx(fraction)
+
+
+def test_disparity_edge_mask_drops_depth_edges_on_a_flat_image():
+    disp = np.full((20, 40), 10.0, np.float32)
+    disp[:, 20:] = 30.0  # one vertical depth edge, the image has none
+    keep = M.disparity_edge_mask(disp, percentile=90.0, erosion=3)
+    assert not keep[:, 19:21].any()  # the edge and its neighbours are dropped
+    assert keep[:, :17].all() and keep[:, 24:].all()  # far from it all is kept
+    image = np.full((20, 40, 3), 128, np.uint8)
+    # the paper's M_edge keeps the same edge here: the image gradient is low, so the edge counts as a teacher blur
+    assert not M.edge_mask(disp, image)[:, 19:21].any()
+    image[:, 20:] = 10  # an image edge at the depth edge: M_edge keeps it, the disparity rule still drops it
+    assert M.edge_mask(disp, image)[:, 19:21].all()
+    assert not M.disparity_edge_mask(disp)[:, 19:21].any()
+
+
+def test_agreement_mask():
+    a = np.array([[1.0, 2.0, np.nan, 5.0]], np.float32)
+    b = np.array([[1.5, 3.5, 1.0, np.inf]], np.float32)
+    assert M.agreement_mask(a, b, tolerance=1.0).tolist() == [[True, False, False, False]]
+    assert M.agreement_mask(a, b, tolerance=2.0).tolist() == [[True, True, False, False]]
+    with pytest.raises(ValueError, match="shapes differ"):
+        M.agreement_mask(a, b[:, :3])

@@ -184,3 +184,61 @@ def test_on_a_real_unlabeled_pair(shared_dir, tmp_path):
     report = generate_pseudo_labels([pairs[index]], make_teacher("sgbm"), out, progress=False)
     row = report.rows[0]
     assert 0.2 < row["lr"] < 1.0 and 0.5 < row["edge"] < 1.0 and row["final"] > 0.1
+
+
+def test_edge_mask_options_of_compute_masks():
+    from las2.errors import InputError
+
+    disp = np.full((20, 40), 10.0, np.float32)
+    disp[:, 20:] = 30.0
+    left = np.full((20, 40, 3), 128, np.uint8)
+    image = compute_masks(left, disp, None, sky="none", edge="image")
+    none = compute_masks(left, disp, None, sky="none", edge="none")
+    by_disp = compute_masks(left, disp, None, sky="none", edge="disparity")
+    assert none["edge"].all() and none["final"].all()
+    assert not image["edge"][:, 20].any() and not by_disp["edge"][:, 20].any()
+    assert np.array_equal(by_disp["final"], by_disp["edge"])
+    with pytest.raises(InputError, match="unknown edge mask"):
+        compute_masks(left, disp, None, sky="none", edge="sobel")
+
+
+def test_label_policy_is_recorded_and_checked(pair_folder, tmp_path):
+    from las2.errors import DatasetError, InputError
+    from las2.train.pseudo_label import DEFAULT_POLICY, check_label_policy
+
+    pairs, teacher_dir = pair_folder
+    dataset = build_dataset("folder", pairs)
+    out = tmp_path / "noedge"
+    r_none = generate_pseudo_labels(dataset, FolderTeacher(teacher_dir), out, progress=False, edge="none", limit=2)
+    assert json.loads((out / "pseudo_labels.json").read_text())["policy"]["edge"] == "none"
+    check_label_policy(out, {"edge": "none"})
+    check_label_policy(out, {"edge": "none", "lr_threshold": 1})  # 1 and 1.0 are the same option
+    with pytest.raises(DatasetError, match="edge 'none' \\(asked 'image'\\)"):
+        check_label_policy(out, {})
+    with pytest.raises(InputError, match="unknown label_policy"):
+        check_label_policy(out, {"edges": "none"})
+    r_image = generate_pseudo_labels(dataset, FolderTeacher(teacher_dir), tmp_path / "img", progress=False, limit=2)
+    assert r_none.means()["edge"] == 1.0 and r_image.means()["edge"] < 1.0
+    (tmp_path / "old").mkdir()  # a folder without a recorded policy was written with the defaults
+    check_label_policy(tmp_path / "old", dict(DEFAULT_POLICY))
+
+
+def test_pseudo_spec_refuses_labels_of_another_policy(pair_folder, tmp_path):
+    from las2.errors import DatasetError
+    from las2.train.dataset_specs import build_dataset_from_spec
+
+    pairs, teacher_dir = pair_folder
+    out = tmp_path / "labels"
+    generate_pseudo_labels(build_dataset("folder", pairs), FolderTeacher(teacher_dir), out, progress=False)
+    spec = {"name": "pseudo", "root": str(pairs), "labels": str(out), "label_policy": {"edge": "none"}}
+    with pytest.raises(DatasetError, match="other mask options"):
+        build_dataset_from_spec(dict(spec))
+    ds = build_dataset_from_spec({**spec, "label_policy": {"edge": "image"}})
+    assert ds[0]["meta"]["pseudo_label"] is True
+
+
+def test_command_edge_mask_choices_follow_the_library():
+    from las2.commands.pseudo_label import EDGE_MASK_CHOICES
+    from las2.train.pseudo_label import EDGE_MASKS
+
+    assert EDGE_MASK_CHOICES == EDGE_MASKS
