@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     from las2 import StereoMatcher
     from las2.data import build_dataset
     from las2.eval.benchmark_sets import RealMixBenchmark
-    from las2.models.sgbm import SGBMMatcher
+    from las2.inference.sgbm import SGBMMatcher
     from las2.train.pseudo_label import MatcherTeacher, compute_masks
 
     matcher = StereoMatcher(args.model, weights=args.weights)

@@ -36,7 +36,7 @@ Teacher = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def _sgbm_teacher(**kwargs: Any) -> Teacher:
-    from las2.models.sgbm import SGBMMatcher
+    from las2.inference.sgbm import SGBMMatcher
     from las2.train.pseudo_label import MatcherTeacher
 
     teacher = MatcherTeacher(SGBMMatcher(**kwargs))

@@ -5,8 +5,8 @@ Throughput (``throughput``): ``--pairs`` copies of one pair (default KITTI 2015 
 into two temporary folders. Then, alternating in each repetition on the same warm matcher:
 
 - one at a time: decode → predict → write (PFM + colour PNG), one pair after another in one thread;
-- pipelined: what ``las2 predict LEFT_DIR RIGHT_DIR`` runs (:func:`las2.pipeline.run_pipeline`: a reader thread
-  decodes pair k + 1 and a writer thread writes pair k − 1 while pair k is predicted).
+- pipelined: what ``las2 predict LEFT_DIR RIGHT_DIR`` runs (:func:`las2.inference.pipeline.run_pipeline`: a reader
+  thread decodes pair k + 1 and a writer thread writes pair k − 1 while pair k is predicted).
 
 Memory (``memory``): ``--predictions`` calls of ``StereoMatcher.predict`` on one decoded pair; the process's
 resident set (VmRSS) is read after every call. Reported: RSS after the warm-up calls, at the end, the largest
@@ -56,7 +56,7 @@ def make_folders(left: Path, right: Path, folder: Path, pairs: int) -> tuple[Pat
 
 def _steps(matcher, right_dir: Path, out: Path):
     """The read / infer / write steps of one pair, shared by both ways of running them."""
-    from las2.image_input import check_pair, to_rgb
+    from las2.inference.image_input import check_pair, to_rgb
     from las2.outputs import write_outputs
 
     def read(left_path: Path):
@@ -81,7 +81,7 @@ def run_serial(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
 
 
 def run_pipelined(matcher, left_dir: Path, right_dir: Path, out: Path) -> None:
-    from las2.pipeline import run_pipeline
+    from las2.inference.pipeline import run_pipeline
 
     run_pipeline(sorted(left_dir.iterdir()), *_steps(matcher, right_dir, out))
 
@@ -150,8 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     left = Path(args.left or Path(args.root) / KITTI_PAIR[0])
     right = Path(args.right or Path(args.root) / KITTI_PAIR[1])
 
-    from las2.api import StereoMatcher
-    from las2.image_input import to_rgb
+    from las2.inference.api import StereoMatcher
+    from las2.inference.image_input import to_rgb
 
     matcher = StereoMatcher(
         args.model,

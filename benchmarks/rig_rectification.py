@@ -3,7 +3,7 @@
 MiddEval3 Motorcycle (quarter size, rectified) is warped into the raw images of a rig with a known rotation
 (rotation vector (0.008, -0.012, 0.015) rad), a 2 % focal-length difference, offset principal points and radial
 distortion (k1 = -0.08 / -0.05); the rig's OpenCV calibration is written beside them
-(:mod:`las2.data.unrectified`). las2 then rectifies the raw pair from that calibration. Printed: the median
+(:mod:`las2.rig.unrectified`). las2 then rectifies the raw pair from that calibration. Printed: the median
 vertical offset of matched features before and after, and the end-point error between the shipped model's
 disparity on the rectified raw pair and on the original pair (valid region), for bicubic and bilinear resampling.
 
@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from PIL import Image
 
-    from las2.api import StereoMatcher
-    from las2.camera import read_intrinsics
-    from las2.data.unrectified import make_rig, unrectify_pair
-    from las2.rectify import StereoRectifier, read_calibration, vertical_offset
+    from las2.inference.api import StereoMatcher
+    from las2.rig import StereoRectifier, read_calibration, vertical_offset
+    from las2.rig.camera import read_intrinsics
+    from las2.rig.unrectified import make_rig, unrectify_pair
 
     root = Path(args.root)
     left = np.asarray(Image.open(root / "im0.png").convert("RGB"))

@@ -5,7 +5,7 @@ alternating in each repetition on the same warm model:
 
 - single-pair predict: ``StereoMatcher.predict`` on the already decoded pairs, one after another (inference only);
 - serial video: decode → predict → colour → encode, one frame after another;
-- pipelined video: :func:`las2.video.predict_video` (decoding and encoding in background threads).
+- pipelined video: :func:`las2.rig.video.predict_video` (decoding and encoding in background threads).
 
 Usage::
 
@@ -26,7 +26,7 @@ import numpy as np
 def make_clip(root: Path, folder: Path, frames: int, width: int, height: int) -> tuple[Path, Path]:
     from PIL import Image
 
-    from las2.video import VideoWriter
+    from las2.rig.video import VideoWriter
 
     views = []
     for name in ("im0.png", "im1.png"):
@@ -53,9 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--optimize", action="store_true", help="the inference-only fast path (--optimize)")
     args = parser.parse_args(argv)
 
-    from las2.api import StereoMatcher
+    from las2.inference.api import StereoMatcher
     from las2.outputs import colorize
-    from las2.video import StereoFrames, VideoWriter, colour_range, predict_video
+    from las2.rig.video import StereoFrames, VideoWriter, colour_range, predict_video
 
     matcher = StereoMatcher("las2-s", device="cpu", threads=args.threads, optimize=args.optimize)
     with tempfile.TemporaryDirectory() as tmp:

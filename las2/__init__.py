@@ -15,9 +15,9 @@ _LAZY = {
     "create_model": "las2.models.registry",
     "list_models": "las2.models.registry",
     "load_weights": "las2.models.weights",
-    "StereoMatcher": "las2.api",
-    "StereoPrediction": "las2.prediction",
-    "InputPadder": "las2.padding",
+    "StereoMatcher": "las2.inference.api",
+    "StereoPrediction": "las2.inference.prediction",
+    "InputPadder": "las2.inference.padding",
 }
 
 __all__ = [
@@ -31,11 +31,11 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
-    from las2.api import StereoMatcher
+    from las2.inference.api import StereoMatcher
+    from las2.inference.padding import InputPadder
+    from las2.inference.prediction import StereoPrediction
     from las2.models.registry import create_model, list_models
     from las2.models.weights import load_weights
-    from las2.padding import InputPadder
-    from las2.prediction import StereoPrediction
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY)

@@ -171,7 +171,7 @@ def write_outputs(
             path = out_dir / f"{name}_conf.png"
             save_confidence(path, confidence)
         else:  # ply
-            from las2.camera import disparity_to_points
+            from las2.rig.camera import disparity_to_points
 
             path = out_dir / f"{name}.ply"
             points, index = disparity_to_points(disparity, intrinsics, max_depth)

@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     device = resolve_device(args.device)
-    from las2.classical import size_multiple
+    from las2.inference.classical import size_multiple
 
     if any(height % size_multiple(m) or width % size_multiple(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from las2.errors import InputError
-from las2.image_input import IMAGE_SUFFIXES
+from las2.inference.image_input import IMAGE_SUFFIXES
 
 # Upper bounds of size-like options: generous for real use, small enough that a typo fails fast instead of
 # exhausting memory or time.
@@ -60,7 +60,7 @@ def check_model_options(args: argparse.Namespace) -> None:
     """
     check_number(getattr(args, "threads", None), "--threads", ge=1, le=MAX_THREADS)
     check_number(getattr(args, "iters", None), "--iters", ge=1, le=MAX_ITERS)
-    from las2.classical import is_classical
+    from las2.inference.classical import is_classical
     from las2.weights_spec import weights_spec
 
     model, weights = getattr(args, "model", None), getattr(args, "weights", None)
@@ -159,12 +159,12 @@ def weights_argument(text: str | None) -> str | None:
 
 
 def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
-    """:func:`las2.matchers.build_matcher` from the common options (``options``: e.g. ``max_disp``,
+    """:func:`las2.inference.matchers.build_matcher` from the common options (``options``: e.g. ``max_disp``,
     ``sgbm_range`` for ``las2 eval``).
 
     Without --model the variant comes from the --weights checkpoint (or is the shipped model).
     """
-    from las2.matchers import build_matcher as build
+    from las2.inference.matchers import build_matcher as build
 
     check_model_options(args)
     return build(

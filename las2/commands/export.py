@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     check_number(args.opset, "--opset", ge=MIN_OPSET, le=MAX_OPSET)
     check_number(args.height, "--height", ge=FIXED_HEIGHT[0], le=FIXED_HEIGHT[1], unit="px")
     check_number(args.width, "--width", ge=FIXED_WIDTH[0], le=FIXED_WIDTH[1], unit="px")
-    from las2.classical import is_classical
+    from las2.inference.classical import is_classical
 
     if is_classical(args.model):
         raise InputError(f"las2 export supports las2-s, las2-m, las2-l and las2-h, not {args.model}")
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     # the plain model: export writes its own graph (optimize=False keeps the module the exporters trace)
-    from las2.matchers import build_matcher
+    from las2.inference.matchers import build_matcher
     from las2.models.registry import is_iterative
 
     matcher = build_matcher(args.model, weights=args.weights, device="cpu", optimize=False)

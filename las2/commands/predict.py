@@ -78,7 +78,7 @@ def parse_save(text: str) -> list[str]:
 
 def intrinsics_from_args(args: argparse.Namespace):
     """StereoIntrinsics from --calib or the explicit options; InputError when incomplete."""
-    from las2.camera import StereoIntrinsics, read_intrinsics
+    from las2.rig.camera import StereoIntrinsics, read_intrinsics
 
     if args.calib:
         return read_intrinsics(args.calib)
@@ -97,7 +97,7 @@ def _check_first_image(args: argparse.Namespace, intrinsics, left_path: Path) ->
     from PIL import Image
 
     from las2.commands.predict_options import MODEL_RANGE
-    from las2.scaling import resolve_scale, scaled_size
+    from las2.inference.scaling import resolve_scale, scaled_size
 
     try:
         with Image.open(left_path) as image:
@@ -113,7 +113,7 @@ def _check_first_image(args: argparse.Namespace, intrinsics, left_path: Path) ->
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from las2.image_input import check_pair, to_rgb
+    from las2.inference.image_input import check_pair, to_rgb
 
     kinds = parse_save(args.save)
     check_predict_args(args)
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         f"weights: {getattr(matcher, 'weights_description', '-')}",
         file=sys.stderr,
     )
-    from las2.pipeline import run_pipeline
+    from las2.inference.pipeline import run_pipeline
 
     def read(job):  # reader thread: decode (split, rectify) and check one pair
         left_path, right_path, name = job

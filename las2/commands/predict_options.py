@@ -6,7 +6,7 @@ import argparse
 
 from las2.commands.common import check_model_options, check_number
 from las2.errors import InputError
-from las2.scaling import MIN_SCALE
+from las2.inference.scaling import MIN_SCALE
 
 MODEL_RANGE = 192.0  # px: the disparity range of the LAS2 models (and of SGBM's default search)
 

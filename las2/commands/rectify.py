@@ -82,7 +82,7 @@ def lines_figure(
 def write_rectified_calibration(out_dir: Path, rectifier) -> list[Path]:
     """OUTDIR/calib.txt (Middlebury format) and OUTDIR/rectification.yaml (OpenCV FileStorage)."""
     from las2.atomic import atomic_write
-    from las2.rectify import _opencv_matrix_yaml
+    from las2.rig.calibration import _opencv_matrix_yaml
 
     k = rectifier.intrinsics
     w, h = rectifier.image_size
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from las2.commands.common import check_number, output_names, prepare_output_dir
-    from las2.rectify import vertical_offset
+    from las2.rig import vertical_offset
 
     check_number(args.lines, "--lines", ge=0, unit="px")
     check_number(args.max_offset, "--max-offset", ge=0, unit="px")

@@ -68,8 +68,8 @@ def add_calibration_arguments(group: Any, flag: str, required: bool = False) -> 
 
 
 def load_rectifier(files: list[str], args: argparse.Namespace) -> Any:
-    """A :class:`las2.rectify.StereoRectifier` from the calibration options."""
-    from las2.rectify import StereoRectifier, read_calibration
+    """A :class:`las2.rig.StereoRectifier` from the calibration options."""
+    from las2.rig import StereoRectifier, read_calibration
 
     if len(files) > 2:
         raise InputError(f"at most two calibration files (ROS left + right), got {len(files)}")
@@ -120,8 +120,8 @@ def expand_inputs(left: str, right: str | None, sbs: bool) -> list[tuple[Path, P
 
 def load_pair(left: Path, right: Path | None) -> tuple[np.ndarray, np.ndarray]:
     """RGB float32 views of one pair (split when ``right`` is None: a side-by-side frame), at least 32 px a side."""
-    from las2.image_input import MIN_SIDE, check_pair, load_image
-    from las2.video import split_side_by_side
+    from las2.inference.image_input import MIN_SIDE, check_pair, load_image
+    from las2.rig.video import split_side_by_side
 
     if right is None:
         try:
@@ -213,7 +213,7 @@ class RigPipeline:
         """Rectify (when asked); the first pair's vertical offset is measured and reported."""
         if self.rectifier is None:
             return left_rgb, right_rgb
-        from las2.rectify import vertical_offset
+        from las2.rig import vertical_offset
 
         left_rect, right_rect = self.rectifier.rectify(left_rgb, right_rgb)
         if not self._checked:
@@ -273,7 +273,7 @@ class RigPipeline:
 
         from las2.commands.common import check_number, prepare_output_dir
         from las2.outputs import write_outputs
-        from las2.video import FOURCC, StereoFrames, predict_video
+        from las2.rig.video import FOURCC, StereoFrames, predict_video
 
         check_number(args.max_frames, "--max-frames", ge=1)
         if self.sbs and args.right is not None:

@@ -21,8 +21,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from las2.errors import DatasetError
-from las2.image_input import IMAGE_SUFFIXES  # noqa: F401  (re-exported for the dataset readers)
-from las2.image_input import read_image as _read_image_file
+from las2.inference.image_input import IMAGE_SUFFIXES  # noqa: F401  (re-exported for the dataset readers)
+from las2.inference.image_input import read_image as _read_image_file
 
 PathLike = str | os.PathLike
 
@@ -70,7 +70,7 @@ def _open_pil(path: PathLike):
 
 
 def read_image(path: PathLike) -> np.ndarray:
-    """Read an 8- or 16-bit PNG/JPG/WebP/PPM image as uint8 RGB H×W×3: :func:`las2.image_input.read_image`
+    """Read an 8- or 16-bit PNG/JPG/WebP/PPM image as uint8 RGB H×W×3: :func:`las2.inference.image_input.read_image`
     (16-bit images: round(v / 257)), raising :class:`DatasetError`."""
     return _read_image_file(path, error=DatasetError)
 

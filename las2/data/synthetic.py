@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from las2.image_input import IMAGE_SUFFIXES as _IMAGE_EXT
+from las2.inference.image_input import IMAGE_SUFFIXES as _IMAGE_EXT
 
 __all__ = ["render_pair", "SyntheticStereoDataset", "default_max_disparity", "sample_seed"]
 

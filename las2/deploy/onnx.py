@@ -347,9 +347,9 @@ class OnnxMatcher:
         providers: onnxruntime execution providers (default: CPU; e.g. ``["CUDAExecutionProvider",
             "CPUExecutionProvider"]`` with onnxruntime-gpu).
 
-    :meth:`predict` pads the pair exactly as :class:`las2.api.InputPadder` does (replicated borders, to a multiple
-    of 32), runs the graph and crops back, so that its disparities match PyTorch's; sizes the graph cannot take
-    that way are refused (a fixed graph of H×W serves images of H−31..H × W−31..W px).
+    :meth:`predict` pads the pair exactly as :class:`las2.inference.padding.InputPadder` does (replicated borders,
+    to a multiple of 32), runs the graph and crops back, so that its disparities match PyTorch's; sizes the graph
+    cannot take that way are refused (a fixed graph of H×W serves images of H−31..H × W−31..W px).
     """
 
     def __init__(self, path: str | Path, threads: int | None = None, providers: list[str] | None = None) -> None:
@@ -401,10 +401,10 @@ class OnnxMatcher:
 
     def _pads(self, height: int, width: int) -> tuple[int, int, int, int]:
         """(top, bottom, left, right) replicate padding for an input of height×width: exactly
-        :class:`las2.api.InputPadder`'s, so that the graph sees what PyTorch sees. Sizes whose padded size the
+        :class:`las2.inference.api.InputPadder`'s, so that the graph sees what PyTorch sees. Sizes whose padded size the
         graph does not take (another fixed size, or under a dynamic graph's minimum) are refused, because any
         other padding changes the disparities (the aggregation attends along whole rows)."""
-        from las2.padding import InputPadder
+        from las2.inference.padding import InputPadder
 
         left, right, top, bottom = InputPadder(height, width).pads
         padded = (height + top + bottom, width + left + right)
@@ -436,12 +436,12 @@ class OnnxMatcher:
         """Disparity and confidence for one pair (inputs, ``scale``, ``max_disp`` and ``confidence`` as for
         :meth:`las2.StereoMatcher.predict`; the graph computes the confidence either way).
 
-        Returns a :class:`las2.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
+        Returns a :class:`las2.inference.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
         [0, 1], or None without ``confidence``).
         """
-        from las2.image_input import check_pair, to_rgb
-        from las2.prediction import StereoPrediction
-        from las2.scaling import resolve_scale, run_scaled
+        from las2.inference.image_input import check_pair, to_rgb
+        from las2.inference.prediction import StereoPrediction
+        from las2.inference.scaling import resolve_scale, run_scaled
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)
         left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
@@ -453,7 +453,7 @@ class OnnxMatcher:
         return result if confidence else StereoPrediction(result.disparity, None)
 
     def _predict_rgb(self, left_rgb: np.ndarray, right_rgb: np.ndarray) -> Any:
-        from las2.prediction import StereoPrediction
+        from las2.inference.prediction import StereoPrediction
 
         height, width = left_rgb.shape[:2]
         top, bottom, pad_l, pad_r = self._pads(height, width)

@@ -54,10 +54,10 @@ def sample_pair(
 
     Args:
         height, width: output size in pixels.
-        left, right: optional user images (paths, PIL, numpy or tensors, see :func:`las2.image_input.to_rgb`);
+        left, right: optional user images (paths, PIL, numpy or tensors, see :func:`las2.inference.image_input.to_rgb`);
             both or neither. Default: the embedded Motorcycle pair.
     """
-    from las2.image_input import check_pair, to_rgb
+    from las2.inference.image_input import check_pair, to_rgb
 
     if (left is None) != (right is None):
         raise InputError("give both --left and --right, or neither (the embedded Motorcycle pair is used)")

@@ -136,8 +136,8 @@ def measure_latency(
     """
     import torch
 
-    from las2.classical import is_classical
     from las2.devices import resolve_torch_device
+    from las2.inference.classical import is_classical
 
     dev = resolve_torch_device(device, allowed=("cpu", "cuda"))
     default_warmup, default_runs = DEFAULT_RUNS["cuda" if dev.type == "cuda" else "cpu"]
@@ -272,7 +272,7 @@ class _CpuPeak:
 def _measure_classical(
     model: str, height: int, width: int, warmup: int, runs: int, threads: int | None, seed: int
 ) -> dict[str, Any]:
-    from las2.classical import build_classical
+    from las2.inference.classical import build_classical
 
     matcher = build_classical(model, threads=threads)
     cv = matcher._cv

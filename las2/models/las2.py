@@ -118,7 +118,7 @@ def check_input_size(left: Tensor, right: Tensor) -> None:
         raise ValueError(f"expected B×3×H×W images, got shape {tuple(left.shape)}")
     h, w = left.shape[-2:]
     if h % 32 or w % 32:
-        raise ValueError(f"H and W must be multiples of 32 (got {h}×{w}); pad with las2.api.InputPadder")
+        raise ValueError(f"H and W must be multiples of 32 (got {h}×{w}); pad with las2.inference.api.InputPadder")
 
 
 class _Pass(NamedTuple):

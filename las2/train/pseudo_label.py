@@ -3,7 +3,7 @@
 Teachers (:func:`make_teacher`):
 
 - any object with ``predict(left, right)`` returning something with ``.disparity`` (float32 H×W px):
-  :class:`las2.StereoMatcher` with any LAS2 model and weights, :class:`las2.models.sgbm.SGBMMatcher`, …;
+  :class:`las2.StereoMatcher` with any LAS2 model and weights, :class:`las2.inference.sgbm.SGBMMatcher`, …;
   the right-view disparity comes from the **horizontal-flip trick**: ``D_R = flip(T(flip(R), flip(L)))``
   (mirroring both views and swapping them turns the right view into a left view with positive disparities);
 - a folder of disparities another program wrote (e.g. FoundationStereo): ``DIR/<name>/disp0.<ext>`` or
@@ -123,8 +123,8 @@ def make_teacher(
     path = Path(text)
     if path.is_dir():
         return FolderTeacher(path, png_scale)
-    from las2.classical import is_classical
-    from las2.matchers import build_matcher
+    from las2.inference.classical import is_classical
+    from las2.inference.matchers import build_matcher
 
     if is_classical(text):
         return MatcherTeacher(build_matcher(text, weights=weights, device="cpu"))

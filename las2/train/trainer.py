@@ -455,7 +455,7 @@ class Trainer:
             dist_util.barrier()
             return
         from las2.eval.runner import evaluate
-        from las2.matchers import build_matcher
+        from las2.inference.matchers import build_matcher
 
         matcher = build_matcher(self.model, device=str(self.info.device))
         results: dict[str, dict[str, float]] = {}

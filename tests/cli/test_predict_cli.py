@@ -55,7 +55,7 @@ def test_predict_all_outputs_on_middlebury(motorcycle: Path, tmp_path: Path, cap
 
 
 def test_ply_geometry_from_explicit_intrinsics(tmp_path: Path) -> None:
-    from las2.camera import StereoIntrinsics, disparity_to_points
+    from las2.rig.camera import StereoIntrinsics, disparity_to_points
 
     disp = np.full((4, 5), 10.0, np.float32)
     disp[0, 0] = 0.0  # no depth: dropped
@@ -68,7 +68,7 @@ def test_ply_geometry_from_explicit_intrinsics(tmp_path: Path) -> None:
 
 
 def test_middlebury_calib_is_read_in_metres(motorcycle: Path) -> None:
-    from las2.camera import read_intrinsics
+    from las2.rig.camera import read_intrinsics
 
     k = read_intrinsics(motorcycle / "calib.txt")
     text = (motorcycle / "calib.txt").read_text()
@@ -78,7 +78,7 @@ def test_middlebury_calib_is_read_in_metres(motorcycle: Path) -> None:
 
 
 def test_kitti_calib(tmp_path: Path) -> None:
-    from las2.camera import read_intrinsics
+    from las2.rig.camera import read_intrinsics
 
     calib = tmp_path / "000000.txt"
     p2 = [721.5377, 0, 609.5593, 44.85728, 0, 721.5377, 172.854, 0.2163791, 0, 0, 1, 0.002745884]

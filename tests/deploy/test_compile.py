@@ -128,7 +128,7 @@ def test_matcher_compiles_the_compiler_suited_fast_copy(monkeypatch, name: str) 
 
 
 def test_compile_is_refused_where_it_does_not_apply(tmp_path: Path) -> None:
-    from las2.matchers import build_matcher
+    from las2.inference.matchers import build_matcher
 
     with pytest.raises(InputError, match="compile"):
         build_matcher(str(tmp_path / "x.onnx"), compile=True)

@@ -88,11 +88,15 @@ def _reaches(edges: dict[str, set[str]], start: str, goal: str) -> bool:
 
 def test_no_import_circle_among_models_and_no_low_module_imports_up():
     edges = _import_edges()
-    layers = ("models", "deploy", "data", "eval", "padding", "prediction")
-    low = [m for m in edges if m.count(".") and m.split(".")[1] in layers]
+    layers = ("models", "deploy", "data", "eval")
+    low_modules = ("las2.inference.padding", "las2.inference.prediction")
+    low = [m for m in edges if (m.count(".") and m.split(".")[1] in layers) or m in low_modules]
     circles = sorted(m for m in low if _reaches(edges, m, m))
     assert circles == []
     up = sorted(
-        (m, t) for m in low for t in edges[m] if t in ("las2.api", "las2.cli", "las2.matchers") or ".commands" in t
+        (m, t)
+        for m in low
+        for t in edges[m]
+        if t in ("las2.inference.api", "las2.cli", "las2.inference.matchers") or ".commands" in t
     )
     assert up == []

@@ -16,7 +16,7 @@ def distorted_motorcycle(motorcycle: Path, tmp_path_factory) -> dict:
     focal-length difference and radial distortion; the rig's OpenCV YAML calibration is written beside them."""
     from PIL import Image
 
-    from las2.data.unrectified import make_rig, unrectify_pair
+    from las2.rig.unrectified import make_rig, unrectify_pair
 
     left = np.asarray(Image.open(motorcycle / "im0.png").convert("RGB"))
     right = np.asarray(Image.open(motorcycle / "im1.png").convert("RGB"))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from las2.rectify import (
+from las2.rig import (
     CalibrationError,
     StereoCalibration,
     StereoRectifier,
@@ -20,7 +20,7 @@ cv2 = pytest.importorskip("cv2")
 
 
 def _rig(width: int = 320, height: int = 240) -> StereoCalibration:
-    from las2.data.unrectified import make_rig
+    from las2.rig.unrectified import make_rig
 
     return make_rig(width, height, focal=300.0, baseline=0.12)
 
@@ -190,7 +190,7 @@ def test_swapped_and_vertical_rigs_are_refused() -> None:
 
 
 def test_q_intrinsics_equal_opencv_reprojection() -> None:
-    from las2.camera import disparity_to_points
+    from las2.rig.camera import disparity_to_points
 
     rect = StereoRectifier(_rig(), alpha=0.5)
     assert rect.baseline == pytest.approx(0.12 * np.sqrt(1 + (0.002**2 + 0.001**2) / 0.12**2), rel=1e-9)

@@ -17,9 +17,9 @@ cv2 = pytest.importorskip("cv2")
 @pytest.mark.slow
 def test_sbs_rectify_unrectify(tmp_path: Path, capsys) -> None:
     from las2.data.formats import read_pfm
-    from las2.data.unrectified import make_rig, unrectify_pair
     from las2.outputs import read_ply
-    from las2.rectify import StereoRectifier
+    from las2.rig import StereoRectifier
+    from las2.rig.unrectified import make_rig, unrectify_pair
 
     rng = np.random.default_rng(0)
     texture = cv2.resize(rng.integers(0, 255, (48, 72, 3), dtype=np.uint8), (148, 96), interpolation=cv2.INTER_CUBIC)

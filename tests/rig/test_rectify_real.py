@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from las2.cli import main
-from las2.rectify import StereoRectifier, read_calibration, vertical_offset
+from las2.rig import StereoRectifier, read_calibration, vertical_offset
 
 cv2 = pytest.importorskip("cv2")
 
@@ -54,7 +54,7 @@ def test_las2_rectify_recovers_the_pair(distorted_motorcycle: dict, tmp_path: Pa
     assert after.matches > 200 and after.median < 0.5
     valid = StereoRectifier(d["rig"]).valid_mask()
     assert np.abs(left.astype(float) - d["left"])[valid].mean() < 3.0  # the original left image, resampled twice
-    from las2.camera import read_intrinsics
+    from las2.rig.camera import read_intrinsics
 
     k = read_intrinsics(out / "calib.txt")  # the rectified pair, for `las2 predict --calib`
     assert k.baseline == pytest.approx(0.193, rel=1e-3) and k.doffs == 0.0
@@ -77,7 +77,7 @@ def test_wrong_calibration_warns_with_the_measured_offset(distorted_motorcycle: 
 
 
 def _errors(tmp: Path, raw: Path) -> dict[str, tuple[str, str]]:
-    from las2.data.unrectified import make_rig
+    from las2.rig.unrectified import make_rig
 
     good = make_rig(741, 497, 999.421, 0.193).to_opencv_yaml()
     cases = {

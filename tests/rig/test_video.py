@@ -11,7 +11,7 @@ from rig_helpers import assert_one_line_errors
 
 from las2.cli import main
 from las2.errors import InputError
-from las2.video import (
+from las2.rig.video import (
     BackgroundSink,
     StereoFrames,
     VideoWriter,
@@ -95,7 +95,7 @@ def test_prefetch_overlaps_and_propagates_errors() -> None:
 @needs_video
 @pytest.mark.slow
 def test_predict_video_two_files_and_sbs(tmp_path: Path, capsys) -> None:
-    from las2.api import StereoMatcher
+    from las2.inference.api import StereoMatcher
     from las2.outputs import colorize
 
     clip = _clip(3)

@@ -48,7 +48,7 @@ def test_flip_trick_mirrors_and_swaps_the_views():
 def test_flip_trick_with_sgbm_recovers_the_right_disparity():
     pytest.importorskip("cv2")
     from las2.data.synthetic import render_pair
-    from las2.models.sgbm import SGBMMatcher
+    from las2.inference.sgbm import SGBMMatcher
 
     s = render_pair(7, 128, 256, return_right_disparity=True, textures="procedural")
     _, d_right = MatcherTeacher(SGBMMatcher(max_disp=80))(s["left"], s["right"], "x")

@@ -1,4 +1,4 @@
-"""las2.pipeline (reader / inference / writer threads) and StereoMatcher.predict from several threads."""
+"""las2.inference.pipeline (reader / inference / writer threads) and StereoMatcher.predict from several threads."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 import las2
 from las2.errors import InputError
-from las2.pipeline import run_pipeline
+from las2.inference.pipeline import run_pipeline
 
 
 def test_pipeline_keeps_order_overlaps_stages_and_bounds_memory():

@@ -7,7 +7,7 @@ for a raw pixel p, q = undistort-and-rectify(p) (``cv2.undistortPoints`` with R_
 Rectifying the raw pair with the same calibration and alpha gives back the rectified pair (up to interpolation),
 so disparities computed on it can be compared pixel by pixel with disparities on the original pair.
 
-Only OpenCV is used here (not :class:`las2.rectify.StereoRectifier`), so tests built on it check the las2 readers and
+Only OpenCV is used here (not :class:`las2.rig.StereoRectifier`), so tests built on it check the las2 readers and
 rectifier independently.
 """
 
@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from las2.rectify import StereoCalibration, _undistort_points, require_cv2, rodrigues
+from las2.rig.calibration import StereoCalibration, require_cv2, rodrigues
+from las2.rig.rectifier import _undistort_points
 
 
 def make_rig(

@@ -7,10 +7,10 @@ import pytest
 import torch
 from torch import nn
 
-from las2.api import StereoMatcher
 from las2.data import formats
 from las2.data.readers import build_dataset
-from las2.image_input import load_image, read_image, sixteen_to_eight_bit, to_rgb
+from las2.inference.api import StereoMatcher
+from las2.inference.image_input import load_image, read_image, sixteen_to_eight_bit, to_rgb
 
 
 class _Recorder(nn.Module):

@@ -1,10 +1,10 @@
 """One factory for every matcher: the LAS2 models, the classical SGBM baseline and exported ONNX graphs.
 
->>> matcher = las2.matchers.build_matcher("las2-m", weights="LAS2_M.pth", device="cpu", threads=2)
+>>> matcher = las2.inference.matchers.build_matcher("las2-m", weights="LAS2_M.pth", device="cpu", threads=2)
 >>> matcher.predict(left, right).disparity          # float32 H×W, px
 
 Every command and module that needs a matcher asks :func:`build_matcher`; whether a name means a classical
-matcher (no weights, no network, any input size) is decided in one place, :func:`las2.classical.is_classical`.
+matcher (no weights, no network, any input size) is decided in one place, :func:`las2.inference.classical.is_classical`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from las2.classical import build_classical, check_no_weights, is_classical
 from las2.errors import InputError
+from las2.inference.classical import build_classical, check_no_weights, is_classical
 
 
 def is_onnx(name: Any) -> bool:
@@ -50,7 +50,7 @@ def build_matcher(
         onnx: an ONNX graph to run instead of ``name`` (``las2 eval/predict --onnx``).
     Returns:
         :class:`las2.StereoMatcher` (LAS2 models and SGBM), :class:`las2.deploy.onnx.OnnxMatcher`, or for
-        ``sgbm_range="gt"`` :class:`las2.classical.GroundTruthRangeSGBM`.
+        ``sgbm_range="gt"`` :class:`las2.inference.classical.GroundTruthRangeSGBM`.
     """
     from las2.weights_spec import weights_spec
 
@@ -69,7 +69,7 @@ def build_matcher(
         if name is not None or weights not in ("default", None):
             raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
         return OnnxMatcher(onnx, threads=threads)
-    from las2.api import StereoMatcher
+    from las2.inference.api import StereoMatcher
 
     if is_classical(name):
         if compile:

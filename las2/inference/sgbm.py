@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
-from las2.prediction import StereoPrediction
+from las2.inference.prediction import StereoPrediction
 
 _MODES = {
     "sgbm": "STEREO_SGBM_MODE_SGBM",

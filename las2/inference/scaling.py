@@ -41,7 +41,7 @@ def resolve_scale(scale: float | None, max_disp: float | None, model_max_disp: f
 
 def scaled_size(height: int, width: int, scale: float) -> tuple[int, int]:
     """(height, width) of an image resized by ``scale``; InputError when a side falls under 32 px."""
-    from las2.image_input import MIN_SIDE
+    from las2.inference.image_input import MIN_SIDE
 
     h, w = max(1, round(height * scale)), max(1, round(width * scale))
     if h < MIN_SIDE or w < MIN_SIDE:
@@ -78,7 +78,7 @@ def run_scaled(
     Returns:
         One :class:`las2.StereoPrediction` per pair, disparity (px of the input) and confidence H×W.
     """
-    from las2.prediction import StereoPrediction
+    from las2.inference.prediction import StereoPrediction
 
     height, width = pairs[0][0].shape[:2]
     size = scaled_size(height, width, scale)

@@ -4,7 +4,7 @@ import pytest
 cv2 = pytest.importorskip("cv2", reason="SGBM needs opencv-python-headless (extra las2[sgbm])")
 
 from las2.errors import InputError  # noqa: E402
-from las2.models.sgbm import SGBMMatcher, StereoPrediction, fill_invalid  # noqa: E402
+from las2.inference.sgbm import SGBMMatcher, StereoPrediction, fill_invalid  # noqa: E402
 
 
 def _shifted_pair(d=8, h=48, w=160, seed=0):

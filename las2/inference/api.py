@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from las2.classical import is_classical, is_classical_matcher
 from las2.devices import resolve_device
 from las2.errors import InputError
-from las2.image_input import check_pair, to_rgb
-from las2.padding import InputPadder
-from las2.prediction import StereoPrediction
+from las2.inference.classical import is_classical, is_classical_matcher
+from las2.inference.image_input import check_pair, to_rgb
+from las2.inference.padding import InputPadder
+from las2.inference.prediction import StereoPrediction
 
 
 class StereoMatcher:
@@ -27,7 +27,7 @@ class StereoMatcher:
 
     Args:
         model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``;
-            or an :class:`las2.models.sgbm.SGBMMatcher` configured by you), an already built ``torch.nn.Module``
+            or an :class:`las2.inference.sgbm.SGBMMatcher` configured by you), an already built ``torch.nn.Module``
             following the LAS2 interface, or None (default): the variant of
             the ``weights`` checkpoint, or without a checkpoint the model whose trained weights ship with las2.
             A name that contradicts the checkpoint is a :class:`~las2.errors.CheckpointError`.
@@ -101,7 +101,7 @@ class StereoMatcher:
             self.model = model
             self.weights_description = "weights of the given module"
         elif is_classical(model) or is_classical_matcher(model):
-            from las2.classical import build_classical, check_no_weights
+            from las2.inference.classical import build_classical, check_no_weights
 
             name = str(model).strip().lower() if isinstance(model, str) else "sgbm"
             check_no_weights(name, weights)
@@ -196,7 +196,7 @@ class StereoMatcher:
         """Predict several pairs of equal size in one forward pass (see :meth:`predict`)."""
         from functools import partial
 
-        from las2.scaling import resolve_scale
+        from las2.inference.scaling import resolve_scale
 
         factor = resolve_scale(scale, max_disp, self.max_disparity)
         if len(lefts) != len(rights):
@@ -212,7 +212,7 @@ class StereoMatcher:
             raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
         predict_pairs = partial(self._predict_pairs, confidence=bool(confidence))
         if factor != 1.0:
-            from las2.scaling import run_scaled
+            from las2.inference.scaling import run_scaled
 
             return run_scaled(predict_pairs, pairs, factor)
         return predict_pairs(pairs)

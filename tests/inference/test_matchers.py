@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from las2.api import StereoMatcher
-from las2.classical import GroundTruthRangeSGBM, is_classical, size_multiple
 from las2.devices import resolve_device, resolve_torch_device
 from las2.errors import InputError
-from las2.matchers import build_matcher
-from las2.padding import InputPadder
+from las2.inference.api import StereoMatcher
+from las2.inference.classical import GroundTruthRangeSGBM, is_classical, size_multiple
+from las2.inference.matchers import build_matcher
+from las2.inference.padding import InputPadder
 from las2.weights_spec import weights_spec
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
-from las2.pipeline import put_unless_stopped
+from las2.inference.pipeline import put_unless_stopped
 
 __all__ = [
     "StereoFrames",
@@ -380,7 +380,7 @@ def predict_video(
 ) -> VideoStats:
     """Disparity for every frame pair, written as a colour (turbo) video.
 
-    Decoding (+ ``transform``, e.g. :meth:`las2.rectify.StereoRectifier.rectify`) runs in one background thread and
+    Decoding (+ ``transform``, e.g. :meth:`las2.rig.StereoRectifier.rectify`) runs in one background thread and
     colouring + encoding (+ ``on_frame``) in another, each behind a queue of ``depth`` items; inference runs in
     the calling thread.
 

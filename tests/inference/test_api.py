@@ -10,8 +10,8 @@ import torch
 from PIL import Image
 
 import las2
-from las2.api import InputPadder
 from las2.errors import InputError
+from las2.inference.api import InputPadder
 
 
 @pytest.fixture(scope="module")

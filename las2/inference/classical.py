@@ -1,6 +1,6 @@
 """The classical matchers (OpenCV StereoSGBM): which names mean one, and building it.
 
-The one place that decides "is it SGBM?" (:func:`is_classical`); :func:`las2.matchers.build_matcher` and
+The one place that decides "is it SGBM?" (:func:`is_classical`); :func:`las2.inference.matchers.build_matcher` and
 :class:`las2.StereoMatcher` ask it.
 """
 
@@ -52,16 +52,16 @@ def build_classical(
         raise InputError(f"sgbm_range must be one of {', '.join(SGBM_RANGES)}, got {sgbm_range!r}")
     if sgbm_range == "gt":
         return GroundTruthRangeSGBM(threads=threads)
-    from las2.models.sgbm import SGBMMatcher
+    from las2.inference.sgbm import SGBMMatcher
 
     kwargs = {} if max_disp is None else {"max_disp": int(round(max_disp))}
     return SGBMMatcher(threads=threads, **kwargs)
 
 
 def is_classical_matcher(obj: Any) -> bool:
-    """Whether ``obj`` is a classical matcher object (e.g. an :class:`las2.models.sgbm.SGBMMatcher` you
+    """Whether ``obj`` is a classical matcher object (e.g. an :class:`las2.inference.sgbm.SGBMMatcher` you
     configured), as opposed to a torch module or a name."""
-    from las2.models.sgbm import SGBMMatcher
+    from las2.inference.sgbm import SGBMMatcher
 
     return isinstance(obj, SGBMMatcher)
 
@@ -71,7 +71,7 @@ class GroundTruthRangeSGBM:
     favours the baseline: ``[floor(min d_gt), ceil(max d_gt)]`` widened to a multiple of 16, ``min ≥ 0``).
 
     The evaluation loop calls :meth:`predict_sample` (which sees the ground truth) instead of ``predict``.
-    ``**sgbm_kwargs`` go to :class:`las2.models.sgbm.SGBMMatcher` (block size, penalties, ...).
+    ``**sgbm_kwargs`` go to :class:`las2.inference.sgbm.SGBMMatcher` (block size, penalties, ...).
     """
 
     model_name = "sgbm-gt-range"
@@ -82,7 +82,7 @@ class GroundTruthRangeSGBM:
         self.last_range: tuple[float, float] | None = None
 
     def predict_sample(self, sample: dict[str, Any]) -> Any:
-        from las2.models.sgbm import SGBMMatcher
+        from las2.inference.sgbm import SGBMMatcher
 
         gt = np.asarray(sample["disparity"], dtype=np.float32)
         known = np.isfinite(gt) & (gt > 0)
