@@ -164,7 +164,8 @@ def build_runner(variant: str, model: Any, height: int, width: int, threads: int
     if variant.startswith("conv_floor"):
         return conv_floor_runner(model, height, width, torch.bfloat16 if variant.endswith("bf16") else torch.float32)
     if variant in ("onnxruntime", "onnxruntime_own_ops"):
-        from las2.deploy.onnx import OnnxMatcher, export_onnx
+        from las2.deploy.onnx import export_onnx
+        from las2.inference.onnx import OnnxMatcher
 
         path = export_onnx(
             model,

@@ -78,7 +78,7 @@ def calibration_inputs(folders: list[Path], size: tuple[int, int]) -> list[dict[
 
 def _fitted(path: Path, height: int, width: int) -> np.ndarray:
     from las2.data import formats
-    from las2.deploy.sample import fit_to_size
+    from las2.inference.sample import fit_to_size
     from las2.inference.image_input import to_rgb
 
     image = fit_to_size(to_rgb(formats.read_image(path)).astype(np.float32), height, width)
@@ -141,9 +141,9 @@ class _Recorder:
 def evaluate_graph(path: Path, samples: list[dict], threads: int) -> tuple[dict[str, float], list[np.ndarray]]:
     """real-mix metrics of the graph at ``path`` on the loaded ``samples`` (as ``las2 eval --onnx``) and its
     disparity per pair."""
-    from las2.deploy.onnx import OnnxMatcher
     from las2.eval.protocol import get_protocol
     from las2.eval.runner import evaluate
+    from las2.inference.onnx import OnnxMatcher
 
     recorder = _Recorder(OnnxMatcher(path, threads=threads))
     result = evaluate(recorder, samples, get_protocol("real-mix"), progress=False)
@@ -170,9 +170,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import las2
     from las2.deploy.inference import optimize_for_inference
-    from las2.deploy.onnx import OnnxMatcher, export_onnx
+    from las2.deploy.onnx import export_onnx
     from las2.eval.benchmark_sets import load_benchmark
     from las2.eval.latency import cpu_name
+    from las2.inference.onnx import OnnxMatcher
 
     torch.set_num_threads(args.threads)
     out = args.out or Path(tempfile.mkdtemp(prefix="las2-int8-"))

@@ -12,7 +12,7 @@ HELP = "measure inference latency and peak memory of one or more models"
 DESCRIPTION = """\
 Latency protocol: batch 1 at 384x1248 (default; --size 480x640 for the other setting) on random inputs,
 inference mode, warm-up runs then timed runs (default 50/100 on CUDA, 3/10 on the CPU). CUDA runs are
-synchronised and timed with CUDA events; CPU runs with a wall clock. fp32 eager by default; --amp fp16
+synchronised and timed with CUDA events; CPU runs with a wall clock. fp32 eager by default; --precision fp16
 (or --fp16) autocasts, --compile uses torch.compile (with --optimize: the fast path without its GEMM
 blocks, which the compiler fuses better; the fastest CPU path with --precision bf16). Reports median / mean /
 p90 / min latency, fps and peak memory (CUDA: max allocated; CPU: peak resident set size during the runs),
@@ -34,8 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch / OpenCV")
     parser.add_argument("--warmup", type=int, default=None, help="warm-up runs (default 50 CUDA / 3 CPU)")
     parser.add_argument("--runs", type=int, default=None, help="timed runs (default 100 CUDA / 10 CPU)")
-    parser.add_argument("--amp", choices=("none", "fp16", "bf16"), default="none", help="autocast dtype")
-    parser.add_argument("--fp16", action="store_true", help="same as --amp fp16")
+    parser.add_argument(
+        "--amp", choices=("none", "fp16", "bf16"), default=None, help="deprecated: use --precision (same values)"
+    )
+    parser.add_argument("--fp16", action="store_true", help="deprecated: use --precision fp16")
     parser.add_argument(
         "--compile",
         action="store_true",
@@ -46,10 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--precision",
-        choices=("fp32", "bf16"),
+        choices=("fp32", "bf16", "fp16"),
         default="fp32",
         help="bf16: with --optimize bfloat16 weights (oneDNN/AMX), else bf16 autocast; fp32 with a warning where "
-        "the CPU has no native bf16",
+        "the CPU has no native bf16. fp16: float16 autocast (CUDA)",
     )
     parser.add_argument("--batch-size", type=int, default=1, help="batch size (default 1)")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the results as JSON")
@@ -92,7 +94,7 @@ def format_table(results: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from las2.commands.common import MAX_THREADS, check_number, prepare_output_file
+    from las2.commands.common import MAX_THREADS, check_number, prepare_output_file, warn_threads_above_cores
     from las2.devices import resolve_device
     from las2.errors import InputError
     from las2.eval.latency import SIZE_PRESETS, measure_latency, measure_latency_subprocess, parse_size
@@ -101,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     check_number(height, "--size height", le=MAX_BENCH_SIDE, unit="px")
     check_number(width, "--size width", le=MAX_BENCH_SIDE, unit="px")
     check_number(args.threads, "--threads", ge=1, le=MAX_THREADS)
+    warn_threads_above_cores(args.threads)
     check_number(args.warmup, "--warmup", ge=0, le=MAX_RUNS)
     check_number(args.runs, "--runs", ge=1, le=MAX_RUNS)
     check_number(args.batch_size, "--batch-size", ge=1, le=MAX_BATCH)
@@ -113,10 +116,19 @@ def run(args: argparse.Namespace) -> int:
 
     if any(height % size_multiple(m) or width % size_multiple(m) for m in args.model):
         raise InputError(f"LAS2 models need a size that is a multiple of 32, got {height}x{width}")
-    amp = "fp16" if args.fp16 else args.amp
+    import warnings
+
     from las2.deploy.precision import emulated_bf16_note, resolve_precision
 
-    precision = resolve_precision(args.precision, device)  # a fallback prints one las2: warning: line (las2.cli)
+    if args.fp16 or args.amp is not None:  # the deprecated spellings keep their meaning: autocast around the model
+        flag = "--fp16" if args.fp16 else f"--amp {args.amp}"
+        warnings.warn(f"{flag} is deprecated (next release drops it); use --precision", FutureWarning, stacklevel=1)
+        amp = "fp16" if args.fp16 else args.amp
+        asked = args.precision
+    else:
+        amp = "fp16" if args.precision == "fp16" else "none"
+        asked = "fp32" if args.precision == "fp16" else args.precision
+    precision = resolve_precision(asked, device)  # a fallback prints one las2: warning: line (las2.cli)
     if device == "cpu" and (note := emulated_bf16_note(amp, "--amp bf16 runs without native instructions here")):
         print(f"las2 bench: {note}", file=sys.stderr)  # timed as asked (a benchmark), but say why it is slow
     options = {

@@ -695,3 +695,10 @@ class SyntheticStereoDataset:
         sample = render_pair(sample_seed(self.seed, index), self.height, self.width, **self.render_kwargs)
         sample["meta"]["index"] = index
         return sample
+
+
+def synthetic_dataset(
+    root: Any = None, num_samples: int = 1000, height: int = 384, width: int = 768, seed: int = 0, **render_kwargs: Any
+) -> SyntheticStereoDataset:
+    """The ``synthetic`` dataset record's factory (``root`` is ignored: the scenes are rendered, not read)."""
+    return SyntheticStereoDataset(int(num_samples), int(height), int(width), seed=int(seed), **render_kwargs)

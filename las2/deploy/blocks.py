@@ -110,15 +110,13 @@ def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor,
 
 # The FasterNet blocks compute their hidden activations in chunks of pixel rows of about this many elements
 # (2 MB in bf16, 4 MB in fp32) instead of all at once (up to 29952×192 at 384×1248): the peak memory of a block
-# drops by the rest of the hidden map, and the heap fragments less (LAS2-S bf16 peak RSS 165–180 → 141–161 MB),
-# at the same speed (each chunk is written and read back while it is in cache).
+# drops by the rest of the hidden map, and the heap fragments less, at the same speed (each chunk is written and
+# read back while it is in cache).
 HIDDEN_CHUNK_ELEMENTS = 1 << 20
 
 # The bf16 oneDNN blocks (:class:`OneDNNFasterNetBlock`) take larger chunks (8 MB in bf16): their chunks are
-# separate primitive calls whose outputs are copied into the block's output, and with 1 << 20 elements that cost
-# LAS2-S 5 % (bf16 at 384×1248 on two Sapphire Rapids cores, one process alternating: 129.5 ms median with
-# 1 << 20, 123.2 with 4 << 20, 122.1 unchunked), while the peak RSS of ``StereoMatcher.predict`` in a bounded
-# process stays at 117–126 MB (117–119 with 1 << 20, 122–127 unchunked). Only the 1/4-resolution
+# separate primitive calls whose outputs are copied into the block's output, so smaller chunks cost time while
+# the peak memory barely changes (``docs/deployment.md``). Only the 1/4-resolution
 # cost-aggregation blocks (29952×192 hidden values at 384×1248) are split there; larger images split more.
 ONEDNN_HIDDEN_CHUNK_ELEMENTS = 4 << 20
 
@@ -235,11 +233,10 @@ class OneDNNFasterNetBlock(nn.Module):
     Built from a trained ``las2.models.layers.FasterNetBlock`` like :class:`GemmFasterNetBlock` (BatchNorm
     folded into W1 and b1). The first inner product adds the bias and applies GELU to its output tile, the
     second adds the residual x: the hidden activations are written once and read once, with no separate GELU,
-    bias or residual pass over memory. This is the block of the bfloat16 fast path (on two Sapphire Rapids
-    cores the block ran in 0.5–0.8× the time of :class:`GemmFasterNetBlock` in bf16; in fp32 it was not
-    faster). Where the fused primitives cannot run (no oneDNN, autocast, gradients, mismatched dtype) the same
-    function runs as plain ``F.linear`` calls. The rows run in chunks of about ``chunk_elements`` hidden
-    activations (None: all at once). Input and output B×dim×H×W (output channels-last).
+    bias or residual pass over memory. This is the block of the bfloat16 fast path (in fp32 it is not faster
+    than :class:`GemmFasterNetBlock`). Where the fused primitives cannot run (no oneDNN, autocast, gradients,
+    mismatched dtype) the same function runs as plain ``F.linear`` calls. The rows run in chunks of about
+    ``chunk_elements`` hidden activations (None: all at once). Input and output B×dim×H×W (output channels-last).
     """
 
     def __init__(self, block: nn.Module, chunk_elements: int | None = ONEDNN_HIDDEN_CHUNK_ELEMENTS) -> None:
@@ -359,9 +356,8 @@ class _BlockedWeightConv(nn.Module):
     becomes an empty tensor of its dtype): one copy of the weight in memory, not two. The plain tensor is
     rebuilt wherever it is needed: the plain path (autocast, gradients, another dtype), ``state_dict``,
     ``copy.deepcopy`` / pickling and ``.to()``-style moves. A new weight (assignment, ``load_state_dict``, an
-    in-place change of a kept plain weight) is blocked again on the next call. Blocking saved 30–70 µs per 3×3
-    convolution call and 0.4–0.5 ms per 320→160 transposed convolution call of LAS2-S in bf16 on two Sapphire
-    Rapids cores (bit-identical outputs).
+    in-place change of a kept plain weight) is blocked again on the next call. The outputs are bit-identical
+    to those of the plain weight.
     """
 
     weight: Tensor
@@ -496,8 +492,6 @@ class ConvTransposeAct(_BlockedWeightConv):
     the activation in its epilogue; otherwise ``F.conv_transpose2d`` then the activation. The weight is
     ``nn.ConvTranspose2d``'s C_in×C_out/g×k×k, blocked for oneDNN on the first fused call (see the base class).
     Input/output B×C×H×W (channels-last preferred).
-    In bf16 at the LAS2-S sizes on two Sapphire Rapids cores the fused primitive took 0.6–1.0× the time of
-    ``F.conv_transpose2d`` followed by the in-place activation.
     """
 
     def __init__(self, conv: nn.ConvTranspose2d, act: str = "none", negative_slope: float = 0.01) -> None:
@@ -604,10 +598,9 @@ class FastInstanceNorm(nn.Module):
 
     Same function as ``nn.InstanceNorm2d(affine=False, track_running_stats=False)``. Input/output B×C×H×W.
     For one channels-last image, these are batch-norm statistics over the batch of one: torch's channels-last
-    batch norm computes them in one fused pass with float32 accumulation (2.6× faster than the column
-    reductions in bf16, 1.7× in fp32, measured on a 40×96×312 map on two cores). Several channels-last images
-    are treated as B×(H·W)×C pixel rows: two passes (mean, then centred square mean) of column reductions,
-    which measured ~2.5× faster than ``var_mean`` over the strided spatial axes.
+    batch norm computes them in one fused pass with float32 accumulation (faster than column reductions).
+    Several channels-last images are treated as B×(H·W)×C pixel rows: two passes (mean, then centred square
+    mean) of column reductions (faster than ``var_mean`` over the strided spatial axes).
     """
 
     def __init__(self, eps: float = 1e-5) -> None:
@@ -648,8 +641,7 @@ def normalize_uint8_onednn(image: Tensor, mean: Tensor, std: Tensor) -> Tensor:
     :func:`las2.models.las2.normalize_image` with ``dtype=torch.bfloat16`` except where oneDNN's fused
     multiply-add rounds differently from torch's multiply then add, which shows only at values that nearly
     cancel (one bfloat16 step, ~4e-6; one of the 768 channel values with the bf16 model's statistics, none
-    with the exact ImageNet ones; tested). It needs no float32 copy of the image: in LAS2-S at 384×1248 on two
-    Sapphire Rapids cores the two views' normalisation takes 3.3 instead of 5.9 ms.
+    with the exact ImageNet ones; tested). It needs no float32 copy of the image.
 
     Args:
         image: B×3×H×W uint8 RGB (0..255), any memory format (channels-last input is read without a reorder).

@@ -34,6 +34,7 @@ import torch
 from torch import Tensor, nn
 
 from las2.deploy.blocks import ConvAct, as_rows, from_rows
+from las2.models.parts import register_part
 from las2.models.update import MergedGateUpdateBlock
 
 
@@ -69,6 +70,7 @@ class _FusedContext:
     shape: tuple[int, int, int]  # (B, h, w)
 
 
+@register_part("h_update_block", "fused")
 class FusedUpdateBlock(nn.Module):
     """One LAS2-H refinement step from a trained :class:`las2.models.update.UpdateBlock` (transformed), fused.
 

@@ -55,6 +55,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from las2.deploy import h_fast  # noqa: F401  (registers LAS2-H's fused update block, a part slot of las2.models.parts)
 from las2.deploy.blocks import (
     ConvAct,
     ConvTransposeAct,
@@ -71,6 +72,7 @@ from las2.deploy.blocks import (
     onednn_normalize_available,
 )
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
+from las2.errors import InputError
 from las2.models.las2 import ImageNormalizer
 
 
@@ -324,9 +326,8 @@ COMPILE_OPTIONS = InferenceOptions(gemm_blocks=False, reuse_buffers=False, fast_
 workspace and in-place GELU are eager-mode tricks that the compiler cannot fuse, without the oneDNN fused blocks
 of bf16 (dynamo cannot trace ``torch.ops.mkldnn._linear_pointwise``), and without LAS2-H's CPU components (their
 fused oneDNN convolutions fail the compiled graph's stride checks). Inductor fuses the plain blocks' elementwise
-work itself. LAS2-S in bf16 at 384×1248 on 2 Sapphire Rapids cores, one window (``benchmarks/cpu_speed.py
---variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``): compiled 140 ms, eager with the GEMM blocks
-147 ms, eager with the oneDNN fused blocks (the default) 131 ms; compiling does not pay in bf16."""
+work itself. In bf16 the eager oneDNN fused blocks (the default) are faster than a compiled copy
+(``python benchmarks/cpu_speed.py --variants optimized_bf16 bf16_no_onednn_fusion compiled_bf16``)."""
 
 
 def optimize_for_inference(
@@ -357,6 +358,8 @@ def optimize_for_inference(
     from las2.deploy.precision import check_precision
 
     options = replace(options, precision=check_precision(options.precision))
+    if options.precision == "fp16":
+        raise InputError("the optimised copy runs in fp32 or bf16; fp16 is float16 autocast around the plain model")
     if options.fast_correlation not in (None, *FAST_CORRELATIONS):
         raise ValueError(f"fast_correlation must be one of {list(FAST_CORRELATIONS)} or None")
     work = (model if inplace else copy.deepcopy(model)).eval()

@@ -11,9 +11,9 @@ torch.export-based one (``dynamo=True``, needs ``onnxscript``) above or on reque
   multiples of 32 (width ≥ 192 because the cost volume has 48 hypotheses at 1/4 resolution).
 - ``fp16=True``: weights and activations in float16; inputs and outputs stay float32 (Casts at both ends).
 
-:func:`check_onnx` runs the graph with onnxruntime on a pair and compares it with the PyTorch model.
-:class:`OnnxMatcher` is the onnxruntime counterpart of :class:`las2.StereoMatcher` (needs only numpy,
-onnxruntime and Pillow at run time, not torch).
+:func:`check_onnx` runs the graph with onnxruntime on a pair and compares it with the PyTorch model;
+:func:`open_graph` loads a graph into onnxruntime. :class:`las2.inference.onnx.OnnxMatcher` is the matcher over
+such a graph.
 """
 
 from __future__ import annotations
@@ -157,9 +157,9 @@ def export_onnx(
         fold_bn: fold BatchNorm into the convolutions before export (same function, a leaner graph).
         graph_ops: export the model with its export components: S/M/L with those of
             :data:`las2.deploy.inference.EXPORT_OPTIONS` (the cost volume is one MatMul + Gather and the softmaxes
-            are explicit, ≈2× faster in onnxruntime than the reference 48-step loop and channel-axis Softmax);
+            are explicit, faster in onnxruntime than the reference 48-step loop and channel-axis Softmax);
             H with :meth:`las2.models.las2_h.LAS2H.use_inference_components` (gathers instead of GridSample,
-            merged GRU gates; 1.32× faster in onnxruntime). False exports
+            merged GRU gates; faster in onnxruntime). False exports
             the model's own operations.
         verbose: show the exporter's progress messages and warnings.
     Returns:
@@ -303,6 +303,54 @@ class OnnxCheck:
         return bool(np.isfinite(self.disparity_max_abs)) and self.disparity_max_abs <= tolerance
 
 
+@dataclass
+class OnnxGraph:
+    """An onnxruntime session over a LAS2 graph: ``run`` takes float32 B×3×H×W (0..255) left/right and returns
+    (disparity, confidence) float32 B×1×H×W; ``fixed_size`` (H, W) and ``fixed_batch`` are None when dynamic."""
+
+    session: Any
+    path: Path
+    fixed_size: tuple[int, int] | None
+    fixed_batch: int | None
+
+    def run(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw graph call: float32 B×3×H×W inputs (0..255) → (disparity, confidence) float32 B×1×H×W."""
+        feeds = {
+            "left": np.ascontiguousarray(left, dtype=np.float32),
+            "right": np.ascontiguousarray(right, dtype=np.float32),
+        }
+        disparity, confidence = self.session.run(list(OUTPUT_NAMES), feeds)
+        return disparity, confidence
+
+
+def open_graph(path: str | Path, threads: int | None = None, providers: list[str] | None = None) -> OnnxGraph:
+    """Load a graph written by :func:`export_onnx` into onnxruntime (``threads``: intra-op threads, None for
+    onnxruntime's default; ``providers``: default CPU)."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:
+        raise Las2Error("onnxruntime is not installed: pip install 'las2[onnx]'") from exc
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"no such ONNX file: {path}")
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if threads:
+        options.intra_op_num_threads = int(threads)
+        options.inter_op_num_threads = 1
+    try:
+        session = ort.InferenceSession(str(path), sess_options=options, providers=providers or ["CPUExecutionProvider"])
+    except Exception as exc:
+        raise InputError(f"cannot load ONNX graph {path}: {exc}") from exc
+    names = [i.name for i in session.get_inputs()]
+    if names[:2] != list(INPUT_NAMES):
+        raise InputError(f"{path} is not a LAS2 graph (inputs {names}, expected {list(INPUT_NAMES)})")
+    shape = session.get_inputs()[0].shape
+    fixed_size = (int(shape[2]), int(shape[3])) if isinstance(shape[2], int) and isinstance(shape[3], int) else None
+    fixed_batch = int(shape[0]) if isinstance(shape[0], int) else None
+    return OnnxGraph(session, path, fixed_size, fixed_batch)
+
+
 def compare_onnx(
     path: str | Path, model: Any, left: Any, right: Any, iters: int | None = None, threads: int | None = None
 ) -> OnnxCheck:
@@ -318,8 +366,7 @@ def compare_onnx(
 
     left_np = np.ascontiguousarray(np.asarray(left, dtype=np.float32))
     right_np = np.ascontiguousarray(np.asarray(right, dtype=np.float32))
-    session = OnnxMatcher(path, threads=threads)
-    disparity, confidence = session.run(left_np, right_np)
+    disparity, confidence = open_graph(path, threads=threads).run(left_np, right_np)
     kwargs = {"iters": iters} if iters is not None else {}
     with torch.inference_mode():
         ref_d, ref_c = model.infer(torch.from_numpy(left_np), torch.from_numpy(right_np), **kwargs)
@@ -336,135 +383,3 @@ def compare_onnx(
 def check_onnx(path: str | Path, model: Any, left: Any, right: Any, iters: int | None = None) -> float:
     """Max abs disparity difference (px), onnxruntime vs PyTorch, on one pair (see :func:`compare_onnx`)."""
     return compare_onnx(path, model, left, right, iters=iters).disparity_max_abs
-
-
-class OnnxMatcher:
-    """Disparity from rectified pairs through onnxruntime: the ONNX twin of :class:`las2.StereoMatcher`.
-
-    Args:
-        path: a graph written by :func:`export_onnx` (``las2 export``).
-        threads: onnxruntime intra-op threads (None: onnxruntime's default, all cores).
-        providers: onnxruntime execution providers (default: CPU; e.g. ``["CUDAExecutionProvider",
-            "CPUExecutionProvider"]`` with onnxruntime-gpu).
-
-    :meth:`predict` pads the pair exactly as :class:`las2.inference.padding.InputPadder` does (replicated borders,
-    to a multiple of 32), runs the graph and crops back, so that its disparities match PyTorch's; sizes the graph
-    cannot take that way are refused (a fixed graph of H×W serves images of H−31..H × W−31..W px).
-    """
-
-    def __init__(self, path: str | Path, threads: int | None = None, providers: list[str] | None = None) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise Las2Error("onnxruntime is not installed: pip install 'las2[onnx]'") from exc
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"no such ONNX file: {path}")
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        if threads:
-            options.intra_op_num_threads = int(threads)
-            options.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(
-                str(path), sess_options=options, providers=providers or ["CPUExecutionProvider"]
-            )
-        except Exception as exc:
-            raise InputError(f"cannot load ONNX graph {path}: {exc}") from exc
-        names = [i.name for i in self.session.get_inputs()]
-        if names[:2] != list(INPUT_NAMES):
-            raise InputError(f"{path} is not a LAS2 graph (inputs {names}, expected {list(INPUT_NAMES)})")
-        shape = self.session.get_inputs()[0].shape
-        self.path = path
-        self.fixed_size: tuple[int, int] | None = (
-            (int(shape[2]), int(shape[3])) if isinstance(shape[2], int) and isinstance(shape[3], int) else None
-        )
-        self.fixed_batch: int | None = int(shape[0]) if isinstance(shape[0], int) else None
-        self.model_name = f"onnx:{path.name}"
-        self.weights_description = f"embedded in {path}"
-
-    def __repr__(self) -> str:
-        size = "dynamic" if self.fixed_size is None else f"{self.fixed_size[0]}x{self.fixed_size[1]}"
-        return f"OnnxMatcher({str(self.path)!r}, size={size})"
-
-    def run(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Raw graph call: float32 B×3×H×W inputs (0..255) → (disparity, confidence) float32 B×1×H×W."""
-        feeds = {
-            "left": np.ascontiguousarray(left, dtype=np.float32),
-            "right": np.ascontiguousarray(right, dtype=np.float32),
-        }
-        disparity, confidence = self.session.run(list(OUTPUT_NAMES), feeds)
-        return disparity, confidence
-
-    max_disparity = 192.0
-    """The largest disparity (px) LAS2 graphs search at their input resolution."""
-
-    def _pads(self, height: int, width: int) -> tuple[int, int, int, int]:
-        """(top, bottom, left, right) replicate padding for an input of height×width: exactly
-        :class:`las2.inference.api.InputPadder`'s, so that the graph sees what PyTorch sees. Sizes whose padded size the
-        graph does not take (another fixed size, or under a dynamic graph's minimum) are refused, because any
-        other padding changes the disparities (the aggregation attends along whole rows)."""
-        from las2.inference.padding import InputPadder
-
-        left, right, top, bottom = InputPadder(height, width).pads
-        padded = (height + top + bottom, width + left + right)
-        if self.fixed_size is None:
-            if padded[0] < DYNAMIC_HEIGHT[0] or padded[1] < DYNAMIC_WIDTH[0]:
-                raise InputError(
-                    f"the image ({height}×{width}) pads to {padded[0]}×{padded[1]}, under this dynamic graph's "
-                    f"minimum {DYNAMIC_HEIGHT[0]}×{DYNAMIC_WIDTH[0]}; run it with PyTorch (drop --onnx) instead"
-                )
-            return top, bottom, left, right
-        if padded != self.fixed_size:
-            target_h, target_w = self.fixed_size
-            raise InputError(
-                f"the graph has a fixed input of {target_h}×{target_w} and serves images of "
-                f"{target_h - 31}..{target_h}×{target_w - 31}..{target_w} px exactly; this {height}×{width} pair "
-                f"needs a {padded[0]}×{padded[1]} graph (las2 export --height {padded[0]} --width {padded[1]}) "
-                "or a --dynamic one"
-            )
-        return top, bottom, left, right
-
-    def predict(
-        self,
-        left: Any,
-        right: Any,
-        scale: float | None = None,
-        max_disp: float | None = None,
-        confidence: bool = True,
-    ) -> Any:
-        """Disparity and confidence for one pair (inputs, ``scale``, ``max_disp`` and ``confidence`` as for
-        :meth:`las2.StereoMatcher.predict`; the graph computes the confidence either way).
-
-        Returns a :class:`las2.inference.api.StereoPrediction` (disparity float32 H×W px, confidence float32 H×W in
-        [0, 1], or None without ``confidence``).
-        """
-        from las2.inference.image_input import check_pair, to_rgb
-        from las2.inference.prediction import StereoPrediction
-        from las2.inference.scaling import resolve_scale, run_scaled
-
-        factor = resolve_scale(scale, max_disp, self.max_disparity)
-        left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
-        check_pair(left_rgb, right_rgb)
-        if factor != 1.0:
-            result = run_scaled(lambda pairs: [self._predict_rgb(*pairs[0])], [(left_rgb, right_rgb)], factor)[0]
-        else:
-            result = self._predict_rgb(left_rgb, right_rgb)
-        return result if confidence else StereoPrediction(result.disparity, None)
-
-    def _predict_rgb(self, left_rgb: np.ndarray, right_rgb: np.ndarray) -> Any:
-        from las2.inference.prediction import StereoPrediction
-
-        height, width = left_rgb.shape[:2]
-        top, bottom, pad_l, pad_r = self._pads(height, width)
-
-        def prepare(rgb: np.ndarray) -> np.ndarray:
-            padded = np.pad(rgb, ((top, bottom), (pad_l, pad_r), (0, 0)), mode="edge")
-            return padded.transpose(2, 0, 1)[None].astype(np.float32)
-
-        disparity, confidence = self.run(prepare(left_rgb), prepare(right_rgb))
-        crop = (0, 0, slice(top, top + height), slice(pad_l, pad_l + width))
-        return StereoPrediction(
-            disparity=np.ascontiguousarray(disparity[crop], dtype=np.float32),
-            confidence=np.ascontiguousarray(confidence[crop], dtype=np.float32),
-        )

@@ -28,7 +28,9 @@ from pathlib import Path
 
 from las2.errors import InputError
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "fp16")
+"""Inference precisions: fp32; bf16 (bfloat16 weights on the optimised CPU copy, else autocast); fp16 (autocast,
+for CUDA)."""
 
 # CPU flags (Linux /proc/cpuinfo names) of instructions that run bfloat16 products natively.
 NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
@@ -50,6 +52,27 @@ def check_precision(precision: str | None) -> str:
 
 
 @functools.lru_cache(maxsize=1)
+def precision_from_amp(amp: str | None, precision: str | None, flag: str = "amp=") -> str:
+    """The precision asked for by the deprecated ``amp`` spelling and/or ``precision`` (one name).
+
+    ``amp`` (``None``/``"none"``, ``"bf16"``, ``"fp16"``) warns once that it is deprecated; given together with a
+    ``precision`` other than fp32 the two must agree.
+    """
+    precision = check_precision(precision)
+    if amp is None or str(amp).lower() == "none":
+        return precision
+    wanted = check_precision(amp)
+    replacement = "--precision" if flag.startswith("--") else "precision="
+    warnings.warn(
+        f"{flag} is deprecated and will be removed in the next release; use {replacement}{wanted}",
+        FutureWarning,
+        stacklevel=3,
+    )
+    if precision not in ("fp32", wanted):
+        raise InputError(f"precision {precision!r} and amp {amp!r} contradict each other; give one of them")
+    return wanted
+
+
 def cpu_flags(path: str = "/proc/cpuinfo") -> frozenset[str]:
     """The instruction-set flags of the first CPU listed in ``path`` (empty where it cannot be read)."""
     try:
@@ -120,9 +143,8 @@ def resolve_training_amp(amp: str, device: str = "cpu", warn: bool = True) -> st
     """The autocast mode a training run uses: ``amp``, or ``"none"`` (fp32) where ``amp`` is ``"bf16"`` on a CPU
     without native bf16 (:func:`cpu_bf16_support`), with one :class:`PrecisionFallbackWarning` if ``warn``.
 
-    There bf16 autocast is emulated and far slower than fp32: a LAS2-S step (batch 4, 192×384) took 13.7 s
-    against 1.26 s in fp32 on 2 AVX2 cores (``python benchmarks/train_step.py --variants fp32 bf16``). CUDA
-    devices and the other modes are returned as given.
+    There bf16 autocast is emulated and far slower than fp32 (``python benchmarks/train_step.py --variants fp32
+    bf16`` measures it). CUDA devices and the other modes are returned as given.
     """
     if amp == "bf16" and _bf16_falls_back(device, "amp bf16 falls back to fp32 for training", warn):
         return "none"

@@ -161,10 +161,8 @@ HEAP_TRIM_THRESHOLD = 64 << 20
 HEAP_MMAP_THRESHOLD_ITERATIVE = 32 << 20
 """The mmap threshold :func:`las2.commands.common.bound_heap_for` gives LAS2-H: glibc's largest adaptive one
 (what an unbounded process settles on), since H's iterations allocate many multi-megabyte blocks anew and mapping
-them from 4 MB up cost 10–20 %. Bounded at it, H runs at its unbounded speed and :func:`compact_heap` packs its
-first call: peak RSS of ``StereoMatcher("las2-h").predict`` at 375×1242 on two Sapphire Rapids cores, above
-``import torch``, bf16 491–539 → 427–437 MB, fp32 645–654 → 576 MB (random weights; the first call takes
-0.1–0.5 s longer)."""
+them from 4 MB up is slower. Bounded at it, H runs at its unbounded speed and :func:`compact_heap` packs its
+first call (the peak resident set sizes are in ``docs/deployment.md``)."""
 HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
 """Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
@@ -179,12 +177,11 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     above ``trim_threshold`` is returned.
 
     By default glibc raises its mmap threshold to the size of the largest block freed so far (up to 32 MB), so the
-    multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak resident.
-    Measured on two Sapphire Rapids cores, ``StereoMatcher("las2-s").predict`` at 384×1248, peak RSS above ``import
-    torch``: bf16 162–168 → 153–158 MB, fp32 218–231 → 188–197 MB, at the same latency (LAS2-M bf16: no change
-    either way); with :func:`compact_heap` around the first call, which :class:`las2.StereoMatcher` adds in a
-    bounded process, 114–125 and 154–161 MB. For LAS2-H, whose iterations allocate many large blocks anew, the 4 MB
-    threshold maps and faults them in again on every call (10–20 % slower): bound it at
+    multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak resident;
+    bounded, the peak is lower at the same latency, and lower again with :func:`compact_heap` around the first
+    call, which :class:`las2.StereoMatcher` adds in a bounded process (``docs/deployment.md`` has the figures).
+    For LAS2-H, whose iterations allocate many large blocks anew, the 4 MB threshold maps and faults them in again
+    on every call: bound it at
     :data:`HEAP_MMAP_THRESHOLD_ITERATIVE`. Process-wide: call it once, early, in a process that runs inference
     (``las2 predict``, ``las2 demo`` and ``las2 eval`` do on the CPU, :func:`las2.commands.common.bound_heap_for`).
     Returns False and changes nothing where the C library is not glibc or the environment already sets allocator
@@ -222,10 +219,8 @@ def compact_heap(mmap_threshold: int = HEAP_COMPACT_MMAP_THRESHOLD) -> Iterator[
     resident afterwards; inside it, intermediates from ``mmap_threshold`` up are mapped on their own and
     unmapped when freed, so the lasting objects pack at the bottom of the heap. Later calls of the same size
     create nothing new and run with the bound threshold (a lower one throughout costs page faults on every
-    call). :class:`las2.StereoMatcher` uses it for its first CPU call at each size. Measured on two Sapphire
-    Rapids cores, ``StereoMatcher.predict`` at 384×1248 in a bounded process, peak RSS above ``import torch``
-    without → with it: LAS2-S bf16 153–158 → 114–125 MB, fp32 188–197 → 154–161 MB (four calls), LAS2-M bf16
-    168–176 → 126–148 MB (four to six calls); the first call takes 50–100 ms longer, later calls are unchanged.
+    call). :class:`las2.StereoMatcher` uses it for its first CPU call at each size; the first call takes a little
+    longer, later calls are unchanged.
     Process-wide while inside (other threads' allocations are mapped too); overlapping blocks, nested or in
     several threads, restore the bound when the last one ends.
     """

@@ -17,16 +17,14 @@ REAL_MIX_PARTS = (("middlebury-q", "MiddEval3"), ("eth3d", "ETH3D"), ("kitti2015
 def load_benchmark(name: str, root: str | Path, **kwargs: Any) -> Any:
     """The dataset (sized, indexable, yielding sample dicts) of benchmark ``name`` under ``root``.
 
-    Benchmark names are those of :data:`las2.eval.protocol.PROTOCOLS`. All but ``real-mix`` are also dataset
-    names of :func:`las2.data.readers.build_dataset` (training split, ground truth included). A root that does
+    Benchmark names are those of :data:`las2.eval.protocol.PROTOCOLS`, each a dataset record of
+    :func:`las2.data.readers.build_dataset` (training split, ground truth included). A root that does
     not hold the benchmark raises :class:`las2.errors.DatasetError` showing the expected layout; pairs
     with a missing file are left out by the dataset (it logs how many), pairs without ground truth are
     kept and counted by the evaluation. ``real-mix`` is :class:`RealMixBenchmark`.
     """
     if name not in PROTOCOLS:
         raise InputError(f"unknown benchmark {name!r}; choose one of: {', '.join(PROTOCOLS)}")
-    if name == "real-mix":
-        return RealMixBenchmark(root, **kwargs)
     from las2.data.readers import build_dataset
 
     return build_dataset(name, Path(root), **kwargs)

@@ -163,34 +163,38 @@ def measure_latency(
         if dtype not in (None, torch.bfloat16):
             raise InputError("--precision bf16 and --amp fp16 contradict each other; give one of them")
         dtype = torch.bfloat16  # the original model's bf16 path is autocast
+    from las2.inference.matchers import build_matcher
+
     if isinstance(model, str):
-        from las2.models.registry import canonical_name, create_model
+        from las2.models.registry import canonical_name
 
         name = canonical_name(model)  # the name `las2 eval` writes, so that `las2 report` can match them
-        net = create_model(name, weights=weights)
     else:
         name = getattr(model, "name", None) or type(model).__name__
-        net = model
-    net = net.to(dev).eval()
-    params = sum(p.numel() for p in net.parameters())
-    if optimize:  # the inference-only fast path of las2.deploy (BatchNorm folded, channels-last, ...)
-        from las2.deploy.inference import optimize_for_inference
-
-        # compiled, plain blocks are faster than the GEMM blocks (COMPILE_OPTIONS)
-        net = optimize_for_inference(net, inplace=True, for_compile=compile, precision=precision)
-    if compile:
-        net = torch.compile(net)
+    # the same factory as `las2 predict` and `las2 eval`: the model, its fast path (optimize) and compile
+    matcher = build_matcher(
+        name if isinstance(model, str) else model,
+        weights=weights,
+        device=str(dev),
+        optimize=optimize,
+        precision=precision,
+        compile=compile,
+    )
+    net = matcher.runner
+    params = matcher.parameter_count
     if dev.type == "cuda":
         torch.backends.cudnn.benchmark = True
     gen = torch.Generator().manual_seed(seed)
     left = (torch.rand(batch_size, 3, height, width, generator=gen) * 255).to(dev)
     right = (torch.rand(batch_size, 3, height, width, generator=gen) * 255).to(dev)
 
+    from las2.deploy.runtime import autocast
+
+    amp_name = {torch.float16: "fp16", torch.bfloat16: "bf16"}.get(dtype) or matcher.amp
+
     def forward() -> Any:
-        if dtype is not None:
-            with torch.autocast(device_type=dev.type, dtype=dtype):
-                return net(left, right, test_mode=True)
-        return net(left, right, test_mode=True)
+        with autocast(str(dev), amp_name):
+            return net(left, right, test_mode=True)
 
     result: dict[str, Any] = {
         "model": name,

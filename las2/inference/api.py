@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,43 +16,45 @@ import numpy as np
 from las2.devices import resolve_device
 from las2.errors import InputError
 from las2.inference.classical import is_classical, is_classical_matcher
-from las2.inference.image_input import check_pair, to_rgb
 from las2.inference.padding import InputPadder
 from las2.inference.prediction import StereoPrediction
+from las2.inference.protocol import PairPipeline
 
 
-class StereoMatcher:
+class StereoMatcher(PairPipeline):
     """Disparity from rectified stereo pairs with a LAS2 model.
 
     Args:
-        model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h`` or ``sgbm`` (OpenCV baseline, needs ``las2[sgbm]``;
-            or an :class:`las2.inference.sgbm.SGBMMatcher` configured by you), an already built ``torch.nn.Module``
-            following the LAS2 interface, or None (default): the variant of
-            the ``weights`` checkpoint, or without a checkpoint the model whose trained weights ship with las2.
+        model: ``las2-s``, ``las2-m``, ``las2-l``, ``las2-h``, an already built ``torch.nn.Module`` following the
+            LAS2 interface, or None (default): the variant of the ``weights`` checkpoint, or without a checkpoint
+            the model whose trained weights ship with las2. (``sgbm`` still works and warns that it is
+            deprecated: the OpenCV baseline is :class:`las2.inference.sgbm.SGBMMatcher`, also built by
+            :func:`las2.inference.build_matcher`.)
             A name that contradicts the checkpoint is a :class:`~las2.errors.CheckpointError`.
         weights: ``"default"`` (the weights shipped with las2 for this model, or random initialisation with a
             warning when none ship), ``None`` (random initialisation, no warning), a checkpoint path
             (``.safetensors``/``.pth``) or ``"hf:<owner>/<repo>/<file>"`` / ``"hf:official/<variant>"``.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"`` or ``"auto"``.
         iters: refinement iterations for LAS2-H (default 4); must be ≥ 1. Ignored by feed-forward models.
-        amp: ``None`` (fp32), ``"bf16"`` or ``"fp16"`` autocast.
+        amp: deprecated spelling of ``precision`` (``"bf16"``, ``"fp16"``); warns, and goes in the next release.
         threads: CPU threads for torch (``torch.set_num_threads``, at least 1), or None to leave as is.
         optimize: run an inference-only copy of the model (BatchNorm folded, channels-last, GEMM blocks; see
-            :func:`las2.deploy.inference.optimize_for_inference`): 1.3–2.5× faster on the CPU, outputs within
+            :func:`las2.deploy.inference.optimize_for_inference`): faster on the CPU, outputs within
             1e-4 px of the reference model. None (default): on for a model built from a name on the CPU (where
             it is measured); off on CUDA/MPS and for a module you pass (it is used as given; ``optimize=True``
             transforms it in place). ``False`` runs the plain model, e.g. for bit-exact comparisons with
             :func:`las2.create_model`.
-        precision: ``"fp32"`` (default) or ``"bf16"``: with ``optimize`` the copy's weights are cast to bfloat16
-            and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16 autocast; the
-            disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy). Falls back
-            to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without native bf16.
+        precision: ``"fp32"`` (default), ``"bf16"`` or ``"fp16"``. bf16: with ``optimize`` the copy's weights are
+            cast to bfloat16 and it runs on oneDNN's bf16 (AMX) kernels, else the original model runs under bf16
+            autocast; the disparity stays float32 (see :mod:`las2.deploy.precision` for the measured accuracy).
+            Falls back to fp32 with a :class:`las2.deploy.precision.PrecisionFallbackWarning` on CPUs without
+            native bf16. fp16: float16 autocast, for CUDA.
         compile: run the model through ``torch.compile`` (inductor; :func:`las2.deploy.runtime.compile_model`).
             With ``optimize`` the compiled copy is built with :data:`las2.deploy.inference.COMPILE_OPTIONS` (no
             GEMM blocks, which the compiler fuses worse). For many pairs of one size: the first call at each
-            padded input size compiles (about 1.5 min for LAS2-S on 2 CPU cores, seconds once inductor's disk
-            cache holds it), and after 8 sizes torch runs new sizes uncompiled. Needs a C++ compiler on the CPU
-            (Triton on CUDA); where compiling fails, the model runs uncompiled after one
+            padded input size compiles (minutes on a small CPU, seconds once inductor's disk cache holds it), and
+            after 8 sizes torch runs new sizes uncompiled. Needs a C++ compiler on the CPU (Triton on CUDA);
+            where compiling fails, the model runs uncompiled after one
             :class:`las2.deploy.runtime.CompileFallbackWarning`. Not for the classical matcher.
 
     Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
@@ -75,7 +76,7 @@ class StereoMatcher:
     ) -> None:
         import torch
 
-        from las2.deploy.precision import check_precision
+        from las2.deploy.precision import precision_from_amp
         from las2.deploy.runtime import set_threads
         from las2.models.records import is_iterative
 
@@ -83,14 +84,10 @@ class StereoMatcher:
             set_threads(threads)
         if iters is not None and int(iters) < 1:
             raise InputError(f"iters must be at least 1, got {iters}")
-        if amp not in (None, "bf16", "fp16"):
-            raise InputError(f"amp must be None, 'bf16' or 'fp16', got {amp!r}")
         self.device = resolve_device(device)
-        self.precision = check_precision(precision)
-        if self.precision == "bf16" and amp not in (None, "bf16"):
-            raise InputError(f"precision 'bf16' and amp {amp!r} contradict each other; give one of them")
+        self.precision = precision_from_amp(amp, precision)
         self.iters = iters
-        self.amp = amp
+        self.amp: str | None = "fp16" if self.precision == "fp16" else None  # autocast dtype name, or None
         self.backend: Any = None
         self.model: Any = None
         self._compiled: Any = None  # the compiled runner of self.model (compile=True)
@@ -100,9 +97,17 @@ class StereoMatcher:
             self.model_name = type(model).__name__
             self.model = model
             self.weights_description = "weights of the given module"
-        elif is_classical(model) or is_classical_matcher(model):
+        elif is_classical(model) or is_classical_matcher(model):  # deprecated: SGBM is a matcher of its own
+            import warnings
+
             from las2.inference.classical import build_classical, check_no_weights
 
+            warnings.warn(
+                "StereoMatcher('sgbm') is deprecated and goes in the next release; use "
+                "las2.inference.build_matcher('sgbm') or las2.inference.sgbm.SGBMMatcher",
+                FutureWarning,
+                stacklevel=2,
+            )
             name = str(model).strip().lower() if isinstance(model, str) else "sgbm"
             check_no_weights(name, weights)
             self.backend = build_classical(name, threads=threads) if isinstance(model, str) else model
@@ -116,6 +121,8 @@ class StereoMatcher:
             self.model_name, self.weights_description = choice.name, choice.description
             self.model = create_model(choice.name, weights=choice.weights)
             optimize = self.device == "cpu" if optimize is None else optimize
+        self.parameter_count = 0 if self.model is None else sum(p.numel() for p in self.model.parameters())
+        """Parameters of the network as built (before an optimised copy folds its BatchNorms); 0 for SGBM."""
         if self.model is not None:
             self.model = self.model.to(self.device).eval()
             self._apply_precision(optimize, compile)
@@ -145,6 +152,10 @@ class StereoMatcher:
         from las2.deploy.precision import resolve_precision
 
         self.precision = resolve_precision(self.precision, self.device)
+        if self.precision == "fp16":
+            if self.device == "cpu":
+                raise InputError("precision fp16 is for CUDA (float16 autocast); on the CPU use bf16 or fp32")
+            return  # float16 autocast around the model (self.amp)
         if optimize:
             from las2.deploy.inference import optimize_for_inference
 
@@ -152,78 +163,20 @@ class StereoMatcher:
         elif self.precision == "bf16":
             self.amp = "bf16"
 
+    @property
+    def runner(self) -> Any:
+        """The module a forward runs: the compiled copy with ``compile``, else :attr:`model` (its optimised copy
+        with ``optimize``); called as ``runner(left, right, test_mode=True)`` on B×3×H×W tensors in 0..255."""
+        return self._compiled if self._compiled is not None else self.model
+
     def __repr__(self) -> str:
         return f"StereoMatcher(model={self.model_name!r}, device={self.device!r}, weights={self.weights_description!r})"
 
-    def predict(
-        self,
-        left: Any,
-        right: Any,
-        scale: float | None = None,
-        max_disp: float | None = None,
-        confidence: bool = True,
-    ) -> StereoPrediction:
-        """Disparity and confidence for one rectified pair.
-
-        Args:
-            left, right: image paths, PIL images, numpy arrays (uint8/uint16 RGB, grayscale or RGBA; floats as
-                0..255) or tensors C×H×W in 0..255, of equal size, at least 32×32 px, any size otherwise.
-            scale: run the model on the pair resized by this factor (0 < scale ≤ 1) and return the disparity
-                resized back to the input resolution and multiplied by the inverse factor: for scenes whose
-                disparities exceed the model's range (:attr:`max_disparity`, 192 px for LAS2).
-            max_disp: the largest disparity (px, at input resolution) expected in the scene; picks
-                ``scale = min(1, max_disparity / max_disp)``. Give ``scale`` or ``max_disp``, not both.
-            confidence: False skips the confidence map (``confidence`` is then None), which ``las2 predict``
-                does unless it writes ``conf``: LAS2-S bf16 on a KITTI-size pair on two Sapphire Rapids cores,
-                126–130 against 132 ms median per call.
-        Returns:
-            :class:`StereoPrediction` with ``disparity`` (float32 H×W, px of the input resolution) and
-            ``confidence`` (float32 H×W in [0, 1], :func:`las2.models.confidence.confidence_map`): exp(−σ) of the
-            spread of the 1/4-resolution matching distribution, smoothed and resized to the input size. High
-            where the matching cost has one sharp minimum, low where it is flat (textureless) or ambiguous
-            (repetitive, occluded).
-        """
-        return self.predict_batch([left], [right], scale=scale, max_disp=max_disp, confidence=confidence)[0]
-
-    def predict_batch(
-        self,
-        lefts: Sequence[Any],
-        rights: Sequence[Any],
-        scale: float | None = None,
-        max_disp: float | None = None,
-        confidence: bool = True,
-    ) -> list[StereoPrediction]:
-        """Predict several pairs of equal size in one forward pass (see :meth:`predict`)."""
-        from functools import partial
-
-        from las2.inference.scaling import resolve_scale
-
-        factor = resolve_scale(scale, max_disp, self.max_disparity)
-        if len(lefts) != len(rights):
-            raise InputError(f"{len(lefts)} left images but {len(rights)} right images")
-        if not lefts:
-            return []
-        pairs = []
-        for left, right in zip(lefts, rights, strict=True):
-            left_rgb, right_rgb = to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True)
-            check_pair(left_rgb, right_rgb)
-            pairs.append((left_rgb, right_rgb))
-        if any(p[0].shape != pairs[0][0].shape for p in pairs):
-            raise InputError("predict_batch needs pairs of one size; call predict for each pair instead")
-        predict_pairs = partial(self._predict_pairs, confidence=bool(confidence))
-        if factor != 1.0:
-            from las2.inference.scaling import run_scaled
-
-            return run_scaled(predict_pairs, pairs, factor)
-        return predict_pairs(pairs)
-
-    def _predict_pairs(
-        self, pairs: list[tuple[np.ndarray, np.ndarray]], confidence: bool = True
-    ) -> list[StereoPrediction]:
+    def run_pairs(self, pairs: list[tuple[np.ndarray, np.ndarray]], confidence: bool) -> list[StereoPrediction]:
+        """Pad, run the network (or the classical matcher this matcher wraps), crop back; see :meth:`predict`."""
         if self.backend is not None:
             with self._lock:
-                results = [StereoPrediction(*self.backend.predict(l, r)) for l, r in pairs]
-            return results if confidence else [StereoPrediction(r.disparity, None) for r in results]
+                return self.backend.run_pairs(pairs, confidence)
         return self._predict_tensors(pairs, confidence)
 
     def _predict_tensors(
@@ -231,14 +184,16 @@ class StereoMatcher:
     ) -> list[StereoPrediction]:
         import torch
 
+        from las2.deploy.runtime import autocast
+
         # uint8 views stay uint8 up to the network's normaliser (a quarter of the memory of float32 copies)
         as_float = not self._takes_uint8
         left, right = (_batch_tensor([p[i] for p in pairs], as_float) for i in (0, 1))
         padder = InputPadder(left.shape[2], left.shape[3])
         left, right = padder.pad(left.to(self.device), right.to(self.device))
         kwargs = {"iters": self.iters} if self._model_takes_iters else {}
-        runner = self._compiled if self._compiled is not None else self.model
-        with self._lock, torch.inference_mode(), _autocast(self.device, self.amp), self._first_call_heap(left.shape):
+        runner = self.runner
+        with self._lock, torch.inference_mode(), autocast(self.device, self.amp), self._first_call_heap(left.shape):
             if confidence and hasattr(self.model, "infer"):
                 disparity, confidence_map = runner.infer(left, right, **kwargs)
             else:
@@ -285,15 +240,3 @@ def _takes_uint8(model: Any) -> bool:
             return True
         model = wrapped_model(model)
     return False
-
-
-def _autocast(device: str, amp: str | None) -> Any:
-    import contextlib
-
-    import torch
-
-    from las2.deploy.runtime import amp_dtype
-
-    if amp is None:
-        return contextlib.nullcontext()
-    return torch.autocast(device_type=device.split(":")[0], dtype=amp_dtype(amp))

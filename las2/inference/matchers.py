@@ -49,7 +49,8 @@ def build_matcher(
             oracle returned as is, see :func:`build_classical`).
         onnx: an ONNX graph to run instead of ``name`` (``las2 eval/predict --onnx``).
     Returns:
-        :class:`las2.StereoMatcher` (LAS2 models and SGBM), :class:`las2.deploy.onnx.OnnxMatcher`, or for
+        :class:`las2.StereoMatcher` (LAS2 models), :class:`las2.inference.sgbm.SGBMMatcher`,
+        :class:`las2.inference.onnx.OnnxMatcher`, or for
         ``sgbm_range="gt"`` :class:`las2.inference.classical.GroundTruthRangeSGBM`.
     """
     from las2.weights_spec import weights_spec
@@ -60,7 +61,7 @@ def build_matcher(
     if sgbm_range != "fixed" and not is_classical(name if onnx is None else None):
         raise InputError(f"sgbm_range {sgbm_range!r} (--sgbm-range {sgbm_range}) applies to --model sgbm only")
     if onnx is not None:
-        from las2.deploy.onnx import OnnxMatcher
+        from las2.inference.onnx import OnnxMatcher
 
         if precision != "fp32":
             raise InputError("--precision applies to PyTorch models; an ONNX graph runs in its own precision")
@@ -76,7 +77,7 @@ def build_matcher(
             raise InputError(f"--compile applies to the LAS2 networks, not to {name}")
         check_no_weights(name, weights)
         matcher = build_classical(name, threads=threads, max_disp=max_disp, sgbm_range=sgbm_range)
-        return matcher if sgbm_range == "gt" else StereoMatcher(matcher, weights=None, device="cpu")
+        return matcher
 
     return StereoMatcher(
         name,

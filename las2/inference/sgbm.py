@@ -23,12 +23,14 @@ Needs the optional dependency ``opencv-python-headless`` (extra ``las2[sgbm]``).
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 import numpy as np
 
 from las2.errors import InputError
 from las2.inference.prediction import StereoPrediction
+from las2.inference.protocol import PairPipeline
 
 _MODES = {
     "sgbm": "STEREO_SGBM_MODE_SGBM",
@@ -92,8 +94,9 @@ def fill_invalid(disp: np.ndarray, valid: np.ndarray, default: float = 0.0) -> n
     return np.where(valid, d, filled).astype(np.float32)
 
 
-class SGBMMatcher:
-    """OpenCV StereoSGBM with the matcher API: ``predict(left, right) -> StereoPrediction``.
+class SGBMMatcher(PairPipeline):
+    """OpenCV StereoSGBM with the matcher API: ``predict(left, right) -> StereoPrediction``
+    (:class:`las2.inference.protocol.PairPipeline`: ``scale`` / ``max_disp`` run it on a resized pair).
 
     Args:
         max_disp: largest disparity searched (px) when ``num_disp`` is not given; the search covers
@@ -112,6 +115,10 @@ class SGBMMatcher:
     """
 
     name = "sgbm"
+    model_name = "sgbm"
+    device = "cpu"
+    precision = "fp32"
+    model = None  # no network
 
     def __init__(
         self,
@@ -159,6 +166,12 @@ class SGBMMatcher:
         if threads:  # OpenCV's thread pool is process-wide
             self._cv.setNumThreads(int(threads))
         self._matchers: dict[int, Any] = {}
+        self._lock = threading.Lock()  # one OpenCV matcher object: calls are serialised
+
+    @property
+    def weights_description(self) -> str:
+        """What stands where a network's weights would (for the commands' summaries)."""
+        return f"none (classical OpenCV StereoSGBM: {self!r})"
 
     @classmethod
     def for_range(cls, d_min: float, d_max: float, **kwargs: Any) -> SGBMMatcher:
@@ -209,8 +222,23 @@ class SGBMMatcher:
         valid = fixed >= self.min_disp * 16
         return fixed.astype(np.float32) / 16.0, valid
 
-    def predict(self, left: Any, right: Any) -> StereoPrediction:
-        """Match a rectified pair (uint8 H×W×3 RGB or H×W gray; PIL, numpy or tensors in 0..255)."""
+    @property
+    def max_disparity(self) -> float:
+        """The largest disparity (px) the search covers (:attr:`max_disp`)."""
+        return float(self.max_disp)
+
+    def read_image(self, image: Any) -> np.ndarray:
+        """One view as uint8 H×W×3 RGB or H×W gray (PIL, numpy or tensors in 0..255; grey stays grey)."""
+        return _as_uint8_image(image, "image")
+
+    def run_pairs(self, pairs: list[tuple[np.ndarray, np.ndarray]], confidence: bool) -> list[StereoPrediction]:
+        """Match each decoded pair (see :meth:`match`)."""
+        with self._lock:
+            return [self.match(left, right) for left, right in pairs]
+
+    def match(self, left: Any, right: Any) -> StereoPrediction:
+        """Match one rectified pair at its own resolution (uint8 H×W×3 RGB or H×W gray; PIL, numpy or tensors
+        in 0..255): disparity float32 H×W px, holes filled; confidence float32 H×W in [0, 1]."""
         left = _as_uint8_image(left, "left")
         right = _as_uint8_image(right, "right")
         if left.shape != right.shape:

@@ -28,9 +28,17 @@ from las2.models.las2 import MAX_DISPARITY, ImageNormalizer, check_input_size
 from las2.models.layers import ConvNormAct, instance_norm
 from las2.models.lookup import GatherEncoding, GridSampleEncoding, PixelRowEncoding, column_index
 from las2.models.neck import FeatureNet
+from las2.models.parts import build_part, register_part
 from las2.models.records import ModelRecord, register
 from las2.models.update import ChannelAttention, ContextNet, MergedGateUpdateBlock, SpatialAttention, UpdateBlock
-from las2.models.upsampling import context_upsample, disparity_regression
+from las2.models.upsampling import (
+    context_upsample,
+    disparity_regression,
+    graph_context_upsample,
+    graph_disparity_regression,
+    pixel_row_disparity_regression,
+    softmax_context_upsample,
+)
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,34 @@ def softmax_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
     """LAS2-H's final upsampling (reference component): softmax of the 9 logits B×9×H×W, float32, then
     :func:`las2.models.upsampling.context_upsample` of ``disparity`` (B×1×h×w, already in pixels) → B×1×H×W."""
     return context_upsample(disparity, torch.softmax(logits, dim=1).float())
+
+
+register_part("h_lookup_encoding", "reference")(GridSampleEncoding)
+register_part("h_lookup_encoding", "gather")(GatherEncoding)
+register_part("h_lookup_encoding", "pixel_row")(PixelRowEncoding)
+register_part("h_regression", "reference")(lambda: disparity_regression)
+register_part("h_regression", "graph")(lambda: graph_disparity_regression)
+register_part("h_regression", "pixel_row")(lambda: pixel_row_disparity_regression)
+register_part("h_upsample", "reference")(lambda: softmax_upsample)
+register_part("h_upsample", "graph")(lambda: graph_context_upsample)
+register_part("h_upsample", "banded")(lambda: softmax_context_upsample)
+register_part("h_update_block", "reference")(lambda block: block)
+register_part("h_update_block", "merged_gates")(MergedGateUpdateBlock)
+
+H_CPU_INFERENCE_PARTS = {
+    "h_lookup_encoding": "pixel_row",
+    "h_regression": "pixel_row",
+    "h_upsample": "banded",
+    "h_update_block": "fused",  # registered by las2.deploy.h_fast
+}
+"""LAS2-H's parts for CPU inference (``fast_h`` with ``channels_last``)."""
+H_EXPORT_PARTS = {
+    "h_lookup_encoding": "gather",
+    "h_regression": "graph",
+    "h_upsample": "graph",
+    "h_update_block": "merged_gates",
+}
+"""LAS2-H's parts for export (``graph_ops``): GatherElements instead of GridSample, explicit softmax, no loops."""
 
 
 @dataclass
@@ -192,20 +228,15 @@ class LAS2H(nn.Module):
         dtype = torch.bfloat16 if options.precision == "bf16" else None
         self.compute_format = (dtype, torch.channels_last if options.channels_last else None)
         if options.fast_h and options.channels_last:
-            from las2.deploy.h_fast import FusedUpdateBlock
-            from las2.models.upsampling import pixel_row_disparity_regression, softmax_context_upsample
-
-            self.encoding = PixelRowEncoding()
-            self.regression = pixel_row_disparity_regression
-            self.upsample = softmax_context_upsample
-            self.update_block = FusedUpdateBlock(self.update_block)
+            names = H_CPU_INFERENCE_PARTS
         elif options.graph_ops:
-            from las2.models.upsampling import graph_context_upsample, graph_disparity_regression
-
-            self.encoding = GatherEncoding()
-            self.regression = graph_disparity_regression
-            self.upsample = graph_context_upsample
-            self.update_block = MergedGateUpdateBlock(self.update_block)
+            names = H_EXPORT_PARTS
+        else:
+            return
+        self.encoding = build_part("h_lookup_encoding", names["h_lookup_encoding"])
+        self.regression = build_part("h_regression", names["h_regression"])
+        self.upsample = build_part("h_upsample", names["h_upsample"])
+        self.update_block = build_part("h_update_block", names["h_update_block"], self.update_block)
 
     def _to_compute(self, image: Tensor) -> Tensor:
         dtype, memory_format = self.compute_format

@@ -42,8 +42,8 @@ def pixel_row_disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
 
     A channels-last B×D×h×w map is a (B·h·w)×D matrix: the softmax runs along its contiguous rows and the
     soft-argmax is one matrix-vector product with the hypothesis values. For bf16 channels-last logits this
-    is 1.8× faster than the channel softmax of a transposed float32 copy (one copy instead of a transpose,
-    no strided reduction). Other layouts are copied into rows first.
+    is faster than the channel softmax of a transposed float32 copy (one copy instead of a transpose, no
+    strided reduction). Other layouts are copied into rows first.
 
     Args:
         logits: B×D×h×w aggregation output, any dtype and memory format.

@@ -134,36 +134,34 @@ def build_dataset_from_spec(spec: dict[str, Any]) -> Any:
         spec["labels"] = expand_path(spec["labels"])
     for key in _SPEC_KEYS[2:]:
         spec.pop(key, None)
-    if name == "synthetic":
-        from las2.data.synthetic import SyntheticStereoDataset
-
-        return SyntheticStereoDataset(
-            int(spec.pop("num_samples", 1000)),
-            int(spec.pop("height", 384)),
-            int(spec.pop("width", 768)),
-            seed=int(spec.pop("seed", 0)),
-            **spec,
-        )
     from las2.data import build_dataset
 
-    if name == "pseudo":
-        labels = spec.pop("labels", None)
-        teacher = spec.pop("teacher", None)
-        policy = spec.pop("label_policy", None)
-        cache = bool(spec.pop("cache", False))
-        if not labels or root is None:
-            raise InputError("a 'pseudo' dataset needs 'root' (the image pairs) and 'labels' (pseudo-label folder)")
-        pairs = build_dataset(str(spec.pop("pairs", "folder")), root, **spec)
-        if teacher is not None:
-            label_if_missing(pairs, labels, str(teacher), policy)
-        elif policy:
-            from las2.train.pseudo_label import check_label_policy
+    return build_dataset(str(name), root, **spec)
 
-            check_label_policy(Path(labels), dict(policy))
-        return PseudoLabelDataset(pairs, labels, cache=cache)
-    if root is None:
-        raise InputError(f"dataset {name!r} needs a 'root' folder")
-    return build_dataset(name, root, **spec)
+
+def pseudo_dataset(
+    root: str | Path | None,
+    labels: str | Path | None = None,
+    teacher: str | None = None,
+    label_policy: dict[str, Any] | None = None,
+    cache: bool = False,
+    pairs: str = "folder",
+    **reader_options: Any,
+) -> PseudoLabelDataset:
+    """The ``pseudo`` dataset record's factory: the pairs under ``root`` (dataset ``pairs``) with the
+    ``las2 pseudo-label`` output in ``labels``, written first by ``teacher`` with ``label_policy`` where missing."""
+    from las2.data import build_dataset
+
+    if not labels or root is None:
+        raise InputError("a 'pseudo' dataset needs 'root' (the image pairs) and 'labels' (pseudo-label folder)")
+    pair_set = build_dataset(str(pairs), root, **reader_options)
+    if teacher is not None:
+        label_if_missing(pair_set, labels, str(teacher), label_policy)
+    elif label_policy:
+        from las2.train.pseudo_label import check_label_policy
+
+        check_label_policy(Path(labels), dict(label_policy))
+    return PseudoLabelDataset(pair_set, labels, cache=bool(cache))
 
 
 def build_train_set(cfg: TrainConfig) -> MixedDataset:

@@ -9,9 +9,10 @@ import torch
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
 
-from las2.deploy.onnx import FP16_TOLERANCE, OnnxMatcher, compare_onnx, export_onnx  # noqa: E402
-from las2.deploy.sample import sample_pair  # noqa: E402
+from las2.deploy.onnx import FP16_TOLERANCE, compare_onnx, export_onnx  # noqa: E402
+from las2.inference.sample import sample_pair  # noqa: E402
 from las2.errors import InputError  # noqa: E402
+from las2.inference.onnx import OnnxMatcher
 
 pytestmark = pytest.mark.slow  # ONNX export
 

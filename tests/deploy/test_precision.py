@@ -149,6 +149,8 @@ def test_bound_heap_for_cpu_networks_with_a_higher_threshold_for_las2_h(monkeypa
     monkeypatch.setattr(runtime, "bound_heap", lambda mmap_threshold: thresholds.append(mmap_threshold) is None)
     assert bound_heap_for(las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False))
     assert bound_heap_for(las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False))
-    assert not bound_heap_for(las2.StereoMatcher("sgbm"))
+    from las2.inference.matchers import build_matcher
+
+    assert not bound_heap_for(build_matcher("sgbm"))
     assert thresholds == [runtime.HEAP_MMAP_THRESHOLD, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE]
     assert runtime.HEAP_MMAP_THRESHOLD_ITERATIVE == 32 << 20

@@ -141,8 +141,10 @@ def test_compiled_fast_path_drops_the_gemm_blocks(monkeypatch) -> None:
         return net
 
     monkeypatch.setattr(torch, "compile", fake_compile)
-    for compile_it in (False, True):
-        measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True, compile=compile_it)
-    assert len(compiled) == 1
-    assert not any(isinstance(m, GemmFasterNetBlock) for m in compiled[0].modules())
-    assert any(isinstance(m, FasterNetBlock) for m in compiled[0].modules())
+    measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True, compile=False)
+    assert compiled == []
+    measure_latency("las2-s", 64, 192, "cpu", warmup=0, runs=1, optimize=True, compile=True)
+    nets = [c for c in compiled if isinstance(c, torch.nn.Module)]  # the forward (and infer) of one copy
+    assert nets and all(n is nets[0] for n in nets)
+    assert not any(isinstance(m, GemmFasterNetBlock) for m in nets[0].modules())
+    assert any(isinstance(m, FasterNetBlock) for m in nets[0].modules())

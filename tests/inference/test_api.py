@@ -254,7 +254,8 @@ def test_predict_without_confidence_gives_the_same_disparity(matcher, pair) -> N
     batch = matcher.predict_batch([left, left], [right, right], confidence=False)
     assert [r.confidence for r in batch] == [None, None]
     np.testing.assert_array_equal(batch[0].disparity, matcher.predict_batch([left, left], [right, right])[0].disparity)
-    sgbm = las2.StereoMatcher("sgbm")
+    with pytest.warns(FutureWarning, match="StereoMatcher\\('sgbm'\\) is deprecated"):
+        sgbm = las2.StereoMatcher("sgbm")
     assert sgbm.predict(left, right, confidence=False).confidence is None
     np.testing.assert_array_equal(
         sgbm.predict(left, right, confidence=False).disparity, sgbm.predict(left, right).disparity

@@ -24,7 +24,11 @@ def test_build_matcher_serves_las2_models_with_the_api_options():
 def test_build_matcher_serves_sgbm():
     pytest.importorskip("cv2", reason="SGBM needs las2[sgbm]")
     matcher = build_matcher("SGBM", max_disp=64, threads=1)
-    assert isinstance(matcher, StereoMatcher) and matcher.model_name == "sgbm"
+    from las2.inference.protocol import Matcher
+    from las2.inference.sgbm import SGBMMatcher
+
+    assert isinstance(matcher, SGBMMatcher) and isinstance(matcher, Matcher) and matcher.model_name == "sgbm"
+    assert matcher.weights_description.startswith("none (classical")
     assert 60 <= matcher.max_disparity <= 64  # the given search range, not the default 192 px
     rng = np.random.default_rng(0)
     left = rng.integers(0, 256, (48, 96, 3), dtype=np.uint8)

@@ -16,7 +16,9 @@ and masks follow ``shared/docs/datasets.md``. File listing goes through :class:`
 Each module holds one dataset: its reader class, its disparity encoding (a :class:`las2.data.formats.Encoding`)
 and ``write_fake(root, samples)``, which writes rendered pairs in its layout (:func:`write_fake_dataset`), so
 the reader can be tested end to end without the real download. :mod:`las2.data.readers.base` holds what they
-share. A new dataset is one module here plus one line in :data:`DATASETS` (and :data:`FAKE_WRITERS`).
+share, and :mod:`las2.data.readers.records` the registry: a new dataset is one module here that ends with its
+:func:`register_dataset` call (reader, defaults, fake writer, fake camera, encodings), plus its name in the
+import list below.
 
 Bad input: a missing root or a root without samples raises :class:`DatasetError` showing the expected layout;
 an unreadable, truncated or size-mismatched file, or NaN/inf where the format has no invalid marker, raises
@@ -45,14 +47,14 @@ Disparity encodings by name (:data:`DISPARITY_ENCODINGS`, :func:`read_disparity`
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from las2.data import formats
-from las2.data.readers import (
+from las2.data.readers import (  # noqa: F401  (each module registers its datasets)
     crestereo,
     drivingstereo,
     drivingstereo_weather,
@@ -86,17 +88,28 @@ from las2.data.readers.holopix50k import Holopix50KDataset
 from las2.data.readers.instereo2k import InStereo2KDataset
 from las2.data.readers.kitti import KITTI2012Dataset, KITTI2015Dataset
 from las2.data.readers.middlebury import MiddleburyDataset
+from las2.data.readers.records import (
+    DATASET_RECORDS,
+    ENCODINGS,
+    DatasetRecord,
+    dataset_record,
+    register_dataset,
+)
 from las2.data.readers.sceneflow import SceneFlowDataset
 from las2.data.readers.southkensv import SouthKenSVDataset
 from las2.data.readers.tartanair import TartanAirDataset
 from las2.data.readers.uasol import UASOLDataset
 from las2.data.readers.vkitti2 import VKITTI2Dataset
-from las2.errors import DatasetError
+from las2.errors import InputError
 
 __all__ = [
     "Record",
     "Failure",
     "StereoDataset",
+    "DatasetRecord",
+    "DATASET_RECORDS",
+    "register_dataset",
+    "dataset_record",
     "DATASETS",
     "build_dataset",
     "list_datasets",
@@ -131,106 +144,84 @@ __all__ = [
 
 Sample = dict[str, Any]
 
-#: Dataset name → (reader class, default keyword arguments), in the order :func:`list_datasets` gives.
-DATASETS: dict[str, tuple[type[StereoDataset], dict[str, Any]]] = {
-    "sceneflow": (SceneFlowDataset, {}),
-    "fallingthings": (FallingThingsDataset, {}),
-    "fsd": (FSDDataset, {}),
-    "crestereo": (CREStereoDataset, {}),
-    "vkitti2": (VKITTI2Dataset, {}),
-    "tartanair": (TartanAirDataset, {}),
-    "dynamic-replica": (DynamicReplicaDataset, {}),
-    "flickr1024": (Flickr1024Dataset, {}),
-    "instereo2k": (InStereo2KDataset, {}),
-    "holopix50k": (Holopix50KDataset, {}),
-    "drivingstereo": (DrivingStereoDataset, {}),
-    "southkensv": (SouthKenSVDataset, {}),
-    "uasol": (UASOLDataset, {}),
-    "kitti2012": (KITTI2012Dataset, {}),
-    "kitti2015": (KITTI2015Dataset, {}),
-    "eth3d": (ETH3DDataset, {}),
-    "middlebury": (MiddleburyDataset, {}),
-    "middlebury-f": (MiddleburyDataset, {"resolution": "F"}),
-    "middlebury-h": (MiddleburyDataset, {"resolution": "H"}),
-    "middlebury-q": (MiddleburyDataset, {"resolution": "Q"}),
-    "drivingstereo-weather": (DrivingStereoWeatherDataset, {}),
-    "folder": (FolderDataset, {}),
-}
 
-#: Dataset name → ``write_fake(root, samples)`` of its module (every name of :data:`DATASETS`).
-FAKE_WRITERS: dict[str, Callable[[Path, list[Sample]], None]] = {
-    "sceneflow": sceneflow.write_fake,
-    "fallingthings": fallingthings.write_fake,
-    "fsd": fsd.write_fake,
-    "crestereo": crestereo.write_fake,
-    "vkitti2": vkitti2.write_fake,
-    "tartanair": tartanair.write_fake,
-    "dynamic-replica": dynamic_replica.write_fake,
-    "flickr1024": flickr1024.write_fake,
-    "instereo2k": instereo2k.write_fake,
-    "holopix50k": holopix50k.write_fake,
-    "drivingstereo": drivingstereo.write_fake,
-    "southkensv": southkensv.write_fake,
-    "uasol": uasol.write_fake,
-    "kitti2012": kitti.write_fake_2012,
-    "kitti2015": kitti.write_fake_2015,
-    "eth3d": eth3d.write_fake,
-    "middlebury": lambda r, s: middlebury.write_fake(r, s, "H"),
-    "middlebury-f": lambda r, s: middlebury.write_fake(r, s, "F"),
-    "middlebury-h": lambda r, s: middlebury.write_fake(r, s, "H"),
-    "middlebury-q": lambda r, s: middlebury.write_fake(r, s, "Q"),
-    "drivingstereo-weather": drivingstereo_weather.write_fake,
-    "folder": folder.write_fake,
-}
+class _RecordView(Mapping[str, Any]):
+    """A read-only view of the dataset records, ``name → pick(record)``, over the names where it is not None."""
 
-#: Cameras used for the depth-encoded fakes: focal px and baseline (m, or the unit of the stored depth).
-FAKE_CAMERAS: dict[str, dict[str, float]] = {
-    "fallingthings": fallingthings.FAKE_CAMERA,
-    "vkitti2": vkitti2.FAKE_CAMERA,
-    "tartanair": tartanair.FAKE_CAMERA,
-    "dynamic-replica": dynamic_replica.FAKE_CAMERA,
-}
+    def __init__(self, pick: Callable[[DatasetRecord], Any]) -> None:
+        self._pick = pick
 
+    def _items(self) -> dict[str, Any]:
+        return {n: v for n, r in DATASET_RECORDS.items() if (v := self._pick(r)) is not None}
+
+    def __getitem__(self, name: str) -> Any:
+        return self._items()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items())
+
+    def __len__(self) -> int:
+        return len(self._items())
+
+
+register_dataset(
+    DatasetRecord(
+        "synthetic",
+        "las2.data.synthetic:synthetic_dataset",
+        layout="procedural rectified scenes rendered on the fly (no files; options num_samples, height, width, seed)",
+        kind="generated",
+    )
+)
+register_dataset(
+    DatasetRecord(
+        "pseudo",
+        "las2.train.dataset_specs:pseudo_dataset",
+        layout="ROOT: image pairs (the 'folder' dataset, or 'pairs: NAME'); 'labels': las2 pseudo-label output",
+        kind="derived",
+    )
+)
+register_dataset(
+    DatasetRecord(
+        "real-mix",
+        "las2.eval.benchmark_sets:RealMixBenchmark",
+        layout="ROOT/MiddEval3/trainingQ/<scene>, ROOT/ETH3D/two_view_training[_gt]/<scene>, "
+        "ROOT/KITTI2015/training/{image_2,image_3,disp_occ_0} (any of them), plus scikit-image's Motorcycle",
+        kind="derived",
+    )
+)
+
+#: Dataset name → (reader, default keyword arguments) of the readers, from the records, in registration order.
+DATASETS: Mapping[str, tuple[Any, dict[str, Any]]] = _RecordView(
+    lambda r: (r.factory, r.defaults) if r.kind == "reader" else None
+)
+#: Dataset name → ``write_fake(root, samples)``, from the records.
+FAKE_WRITERS: Mapping[str, Callable[[Path, list[Sample]], None]] = _RecordView(lambda r: r.write_fake)
+#: Cameras of the depth-encoded fakes: focal px and baseline (m, or the unit of the stored depth).
+FAKE_CAMERAS: Mapping[str, dict[str, float]] = _RecordView(lambda r: r.fake_camera)
 #: Encoding name → :class:`las2.data.formats.Encoding` (reader ``(path, **params) -> (disp, valid)``, writer
-#: ``(path, disp, valid, **params) -> None``).
-DISPARITY_ENCODINGS: dict[str, formats.Encoding] = {
-    "pfm": formats.PFM_DISPARITY,
-    "npy": formats.NPY_DISPARITY,
-    "kitti": kitti.KITTI,
-    "drivingstereo-half": drivingstereo.DRIVINGSTEREO_HALF,
-    "drivingstereo-full": drivingstereo.DRIVINGSTEREO_FULL,
-    "instereo2k": instereo2k.INSTEREO2K,
-    "crestereo": crestereo.CRESTEREO,
-    "fsd": fsd.FSD,
-    "fallingthings": fallingthings.FALLINGTHINGS,
-    "vkitti2": vkitti2.VKITTI2,
-    "tartanair": tartanair.TARTANAIR,
-    "dynamic-replica": dynamic_replica.DYNAMIC_REPLICA,
-    "uasol": uasol.UASOL,
-}
+#: ``(path, disp, valid, **params) -> None``): the generic ones and those the records introduce.
+DISPARITY_ENCODINGS: dict[str, formats.Encoding] = ENCODINGS
 
 
-def list_datasets() -> list[str]:
-    """Names accepted by :func:`build_dataset`, in registry order."""
-    return list(DATASETS)
+def list_datasets(kind: str | None = "reader") -> list[str]:
+    """Dataset names in registration order: the readers of files (default), or every name :func:`build_dataset`
+    accepts (``kind=None``), or those of one kind (``"generated"``, ``"derived"``)."""
+    return [n for n, r in DATASET_RECORDS.items() if kind is None or r.kind == kind]
 
 
 def dataset_layout(name: str) -> str:
     """The expected on-disk layout of dataset ``name`` (text)."""
-    return _lookup(name)[0].layout.strip("\n")
+    return dataset_record(name).describe_layout()
 
 
-def _lookup(name: str) -> tuple[type[StereoDataset], dict[str, Any]]:
-    key = name.lower().replace("_", "-")
-    if key not in DATASETS:
-        raise DatasetError(f"unknown dataset {name!r}; known: {', '.join(DATASETS)}")
-    return DATASETS[key]
+def build_dataset(name: str, root: str | os.PathLike | None, **kwargs: Any) -> Any:
+    """Create dataset ``name`` (any of ``list_datasets(kind=None)``) over ``root``; ``kwargs`` go to its factory.
 
-
-def build_dataset(name: str, root: str | os.PathLike, **kwargs: Any) -> StereoDataset:
-    """Create dataset ``name`` (see :func:`list_datasets`) over ``root``; ``kwargs`` go to its class."""
-    cls, defaults = _lookup(name)
-    return cls(root, **{**defaults, **kwargs})
+    A reader of files needs a ``root``; the procedural scenes take none."""
+    record = dataset_record(name)
+    if root is None and record.kind == "reader":
+        raise InputError(f"dataset {name!r} needs a 'root' folder:\n{record.describe_layout()}")
+    return record.resolve()(root, **{**record.defaults, **kwargs})
 
 
 def _encoding(name: str) -> formats.Encoding:
@@ -293,7 +284,8 @@ def write_fake_dataset(
     """
     from las2.data.synthetic import render_pair, sample_seed
 
-    if name not in FAKE_WRITERS:
+    writer = DATASET_RECORDS[name].write_fake if name in DATASET_RECORDS else None
+    if writer is None:
         raise ValueError(f"no fake writer for {name!r}; known: {', '.join(FAKE_WRITERS)}")
     samples = [
         render_pair(sample_seed(seed, i), height, width, return_right_disparity=True, **render_kwargs)
@@ -301,5 +293,5 @@ def write_fake_dataset(
     ]
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    FAKE_WRITERS[name](root, samples)
+    writer(root, samples)
     return samples

@@ -11,6 +11,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 #: The ``crestereo`` encoding: uint16 PNG, d = v / 32, v = 0 invalid.
 CRESTEREO = formats.scaled_uint16(32.0)
@@ -61,3 +62,8 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / f"{uid}_right.jpg", s["right"])
         formats.write_encoded(d / f"{uid}_left.disp.png", s["disparity"], CRESTEREO)
         formats.write_encoded(d / f"{uid}_right.disp.png", s["disparity_right"], CRESTEREO)
+
+
+register_dataset(
+    DatasetRecord("crestereo", CREStereoDataset, write_fake=write_fake, encodings={"crestereo": CRESTEREO})
+)

@@ -11,6 +11,7 @@ import numpy as np
 from las2.data import formats
 from las2.data.readers.base import IMG_EXT, Record, Sample, StereoDataset, file_stem, kitti_calib_text, write_fake_image
 from las2.data.readers.kitti import KITTI
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 #: The ``drivingstereo-half`` encoding: the KITTI one, d = v / 256.
 DRIVINGSTEREO_HALF = KITTI
@@ -106,3 +107,13 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
     calib = root / "half-image-calib" / f"{FAKE_SEQUENCE}.txt"
     calib.parent.mkdir(parents=True, exist_ok=True)
     calib.write_text(kitti_calib_text(100.0, w / 2, h / 2, 0.54))
+
+
+register_dataset(
+    DatasetRecord(
+        "drivingstereo",
+        DrivingStereoDataset,
+        write_fake=write_fake,
+        encodings={"drivingstereo-half": DRIVINGSTEREO_HALF, "drivingstereo-full": DRIVINGSTEREO_FULL},
+    )
+)

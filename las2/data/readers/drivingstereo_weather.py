@@ -12,6 +12,7 @@ import numpy as np
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, file_stem, is_image, write_fake_image
 from las2.data.readers.drivingstereo import DRIVINGSTEREO_FULL, DRIVINGSTEREO_HALF, FAKE_SEQUENCE
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class DrivingStereoWeatherDataset(StereoDataset):
@@ -80,3 +81,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / "left-image-full-size" / f"{stem}.png", s["left"])
         write_fake_image(d / "right-image-full-size" / f"{stem}.png", s["right"])
         formats.write_encoded(d / "disparity-map-full-size" / f"{stem}.png", s["disparity"], DRIVINGSTEREO_FULL)
+
+
+register_dataset(DatasetRecord("drivingstereo-weather", DrivingStereoWeatherDataset, write_fake=write_fake))

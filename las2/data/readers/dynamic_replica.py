@@ -12,6 +12,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 from las2.errors import DatasetError
 
 
@@ -153,3 +154,14 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
     split.mkdir(parents=True, exist_ok=True)
     with gzip.open(split / "frame_annotations_train.jgz", "wt", encoding="utf-8") as f:
         json.dump(frames, f)
+
+
+register_dataset(
+    DatasetRecord(
+        "dynamic-replica",
+        DynamicReplicaDataset,
+        write_fake=write_fake,
+        fake_camera=FAKE_CAMERA,
+        encodings={"dynamic-replica": DYNAMIC_REPLICA},
+    )
+)

@@ -16,6 +16,7 @@ from las2.data.readers.base import (
     sparse_valid,
     write_fake_image,
 )
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class ETH3DDataset(PfmCalibDataset):
@@ -73,3 +74,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         valid = sparse_valid(s)
         formats.write_encoded(g / "disp0GT.pfm", s["disparity"], formats.PFM_DISPARITY, valid=valid)
         write_fake_image(g / "mask0nocc.png", nocc_mask(s, valid))
+
+
+register_dataset(DatasetRecord("eth3d", ETH3DDataset, write_fake=write_fake))

@@ -12,6 +12,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 from las2.errors import DatasetError
 
 
@@ -109,3 +110,14 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / f"{i:06d}.left.jpg", s["left"])
         write_fake_image(d / f"{i:06d}.right.jpg", s["right"])
         formats.write_encoded(d / f"{i:06d}.left.depth.png", s["disparity"], FALLINGTHINGS, **cam)
+
+
+register_dataset(
+    DatasetRecord(
+        "fallingthings",
+        FallingThingsDataset,
+        write_fake=write_fake,
+        fake_camera=FAKE_CAMERA,
+        encodings={"fallingthings": FALLINGTHINGS},
+    )
+)

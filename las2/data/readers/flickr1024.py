@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class Flickr1024Dataset(StereoDataset):
@@ -47,3 +48,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
     for i, s in enumerate(samples):
         write_fake_image(root / "Train" / f"{i + 1:04d}_L.png", s["left"])
         write_fake_image(root / "Train" / f"{i + 1:04d}_R.png", s["right"])
+
+
+register_dataset(DatasetRecord("flickr1024", Flickr1024Dataset, write_fake=write_fake))

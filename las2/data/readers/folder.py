@@ -21,6 +21,7 @@ from las2.data.readers.base import (
     read_pfm_gt,
     write_fake_image,
 )
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class FolderDataset(StereoDataset):
@@ -123,3 +124,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         formats.write_encoded(d / "disp0GT.pfm", s["disparity"], formats.PFM_DISPARITY, valid=s["valid"])
         write_fake_image(d / "mask0nocc.png", nocc_mask(s, s["valid"]))
         formats.write_calib(d / "calib.txt", middlebury_calib(s))
+
+
+register_dataset(DatasetRecord("folder", FolderDataset, write_fake=write_fake))

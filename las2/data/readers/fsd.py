@@ -10,6 +10,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, is_image, replace_last, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 from las2.errors import DatasetError
 
 
@@ -77,3 +78,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / "left" / "rgb" / f"{i:04d}.jpg", s["left"])
         write_fake_image(d / "right" / "rgb" / f"{i:04d}.jpg", s["right"])
         formats.write_encoded(d / "left" / "disparity" / f"{i:04d}.png", s["disparity"], FSD)
+
+
+register_dataset(DatasetRecord("fsd", FSDDataset, write_fake=write_fake, encodings={"fsd": FSD}))

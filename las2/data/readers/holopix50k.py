@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from las2.data.readers.base import Record, Sample, StereoDataset, replace_last, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class Holopix50KDataset(StereoDataset):
@@ -45,3 +46,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
     for i, s in enumerate(samples):
         write_fake_image(root / "train" / "left" / f"{i:06d}_left.jpg", s["left"])
         write_fake_image(root / "train" / "right" / f"{i:06d}_right.jpg", s["right"])
+
+
+register_dataset(DatasetRecord("holopix50k", Holopix50KDataset, write_fake=write_fake))

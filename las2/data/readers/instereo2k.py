@@ -10,6 +10,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 #: The ``instereo2k`` encoding: uint16 PNG, d = v / 100, v = 0 invalid.
 INSTEREO2K = formats.scaled_uint16(100.0)
@@ -56,3 +57,8 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / "left.png", s["left"])
         write_fake_image(d / "right.png", s["right"])
         formats.write_encoded(d / "left_disp.png", s["disparity"], INSTEREO2K)
+
+
+register_dataset(
+    DatasetRecord("instereo2k", InStereo2KDataset, write_fake=write_fake, encodings={"instereo2k": INSTEREO2K})
+)

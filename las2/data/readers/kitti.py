@@ -10,6 +10,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, kitti_calib_text, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 #: The ``kitti`` encoding: uint16 PNG, d = v / 256, v = 0 invalid (also DrivingStereo half resolution).
 KITTI = formats.scaled_uint16(256.0)
@@ -128,3 +129,7 @@ def write_fake_2012(root: Path, samples: list[Sample]) -> None:
 def write_fake_2015(root: Path, samples: list[Sample]) -> None:
     """Write ``samples`` under ``root`` in the KITTI 2015 layout."""
     _write_fake_kitti(root, samples, "image_2", "image_3", "disp_occ_0", "disp_noc_0", "calib_cam_to_cam")
+
+
+register_dataset(DatasetRecord("kitti2012", KITTI2012Dataset, write_fake=write_fake_2012, encodings={"kitti": KITTI}))
+register_dataset(DatasetRecord("kitti2015", KITTI2015Dataset, write_fake=write_fake_2015))

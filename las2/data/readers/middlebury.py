@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from las2.data.readers.base import (
     sparse_valid,
     write_fake_image,
 )
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class MiddleburyDataset(PfmCalibDataset):
@@ -76,3 +78,30 @@ def write_fake(root: Path, samples: list[Sample], resolution: str = "H") -> None
         valid = sparse_valid(s)
         formats.write_encoded(d / "disp0GT.pfm", s["disparity"], formats.PFM_DISPARITY, valid=valid)
         write_fake_image(d / "mask0nocc.png", nocc_mask(s, valid))
+
+
+register_dataset(DatasetRecord("middlebury", MiddleburyDataset, write_fake=partial(write_fake, resolution="H")))
+register_dataset(
+    DatasetRecord(
+        "middlebury-f",
+        MiddleburyDataset,
+        {"resolution": "F"},
+        write_fake=partial(write_fake, resolution="F"),
+    )
+)
+register_dataset(
+    DatasetRecord(
+        "middlebury-h",
+        MiddleburyDataset,
+        {"resolution": "H"},
+        write_fake=partial(write_fake, resolution="H"),
+    )
+)
+register_dataset(
+    DatasetRecord(
+        "middlebury-q",
+        MiddleburyDataset,
+        {"resolution": "Q"},
+        write_fake=partial(write_fake, resolution="Q"),
+    )
+)

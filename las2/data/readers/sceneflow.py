@@ -21,6 +21,7 @@ from las2.data.readers.base import (
     strip_ext,
     write_fake_image,
 )
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class SceneFlowDataset(StereoDataset):
@@ -118,3 +119,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         gt = root / "FlyingThings3D" / "disparity" / "TRAIN" / "A" / "0000"
         formats.write_pfm(gt / "left" / f"{i:04d}.pfm", s["disparity"])
         formats.write_pfm(gt / "right" / f"{i:04d}.pfm", s["disparity_right"])
+
+
+register_dataset(DatasetRecord("sceneflow", SceneFlowDataset, write_fake=write_fake))

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from las2.data.readers.base import Record, Sample, StereoDataset, is_image, replace_last, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 class SouthKenSVDataset(StereoDataset):
@@ -76,3 +77,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         f"Intrinsic: [[100.0, 0.0, {w / 2}],\n [0.0, 100.0, {h / 2}],\n [0.0, 0.0, 1.0]]\n"
         + "".join(f"Frame {i}: Pose: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n" for i in range(len(samples)))
     )
+
+
+register_dataset(DatasetRecord("southkensv", SouthKenSVDataset, write_fake=write_fake))

@@ -10,6 +10,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, replace_last, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 from las2.errors import DatasetError
 
 
@@ -102,3 +103,14 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         write_fake_image(d / "image_left" / f"{i:06d}_left.png", s["left"])
         write_fake_image(d / "image_right" / f"{i:06d}_right.png", s["right"])
         formats.write_encoded(d / "depth_left" / f"{i:06d}_left_depth.npy", s["disparity"], TARTANAIR, **cam)
+
+
+register_dataset(
+    DatasetRecord(
+        "tartanair",
+        TartanAirDataset,
+        write_fake=write_fake,
+        fake_camera=FAKE_CAMERA,
+        encodings={"tartanair": TARTANAIR},
+    )
+)

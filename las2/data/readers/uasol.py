@@ -11,6 +11,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 
 
 def _read_uasol(path: formats.PathLike, fx: float | None = None, baseline: float | None = None, **_):
@@ -104,3 +105,6 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
         data.append({"color_frame_left": f"left_{i:04d}", "color_frame_right": f"right_{i:04d}",
                      "depth_frame": f"depth_{i:04d}", "m": np.eye(4).tolist()})  # fmt: skip
     (seq / "complete.json").write_text(json.dumps({"Data": data}))
+
+
+register_dataset(DatasetRecord("uasol", UASOLDataset, write_fake=write_fake, encodings={"uasol": UASOL}))

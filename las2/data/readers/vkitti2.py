@@ -12,6 +12,7 @@ import numpy as np
 
 from las2.data import formats
 from las2.data.readers.base import Record, Sample, StereoDataset, is_image, strip_ext, write_fake_image
+from las2.data.readers.records import DatasetRecord, register_dataset
 from las2.errors import DatasetError
 
 
@@ -167,3 +168,10 @@ def write_fake(root: Path, samples: list[Sample]) -> None:
             extr.append(f"{i} {c} 1 0 0 {tx} 0 1 0 0 0 0 1 0 0 0 0 1")
     (textgt / "intrinsic.txt").write_text("\n".join(intr) + "\n")
     (textgt / "extrinsic.txt").write_text("\n".join(extr) + "\n")
+
+
+register_dataset(
+    DatasetRecord(
+        "vkitti2", VKITTI2Dataset, write_fake=write_fake, fake_camera=FAKE_CAMERA, encodings={"vkitti2": VKITTI2}
+    )
+)

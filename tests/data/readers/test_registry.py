@@ -69,3 +69,29 @@ def test_calibration_in_meta(tmp_path):
     write_fake_dataset("vkitti2", tmp_path / "v", 1, 32, 64)
     vc = build_dataset("vkitti2", tmp_path / "v")[0]["meta"]["calib"]
     assert vc["baseline_m"] == pytest.approx(0.5) and vc["fx"] == pytest.approx(100.0)
+
+
+def test_records_serve_every_set_and_the_tables(tmp_path):
+    from las2.data.readers import (
+        DATASET_RECORDS,
+        DATASETS,
+        DISPARITY_ENCODINGS,
+        FAKE_CAMERAS,
+        FAKE_WRITERS,
+        dataset_record,
+    )
+
+    readers = list_datasets()
+    assert set(readers) == set(DATASETS) and set(FAKE_WRITERS) == set(readers)
+    assert list_datasets(kind="generated") == ["synthetic"]
+    assert set(list_datasets(kind="derived")) == {"pseudo", "real-mix"}
+    assert set(list_datasets(kind=None)) == set(DATASET_RECORDS)
+    assert {"kitti", "pfm", "npy", "vkitti2"} <= set(DISPARITY_ENCODINGS)
+    assert FAKE_CAMERAS["vkitti2"] == dataset_record("vkitti2").fake_camera
+    assert dataset_record("Middlebury_Q").defaults == {"resolution": "Q"}
+    synthetic = build_dataset("synthetic", None, num_samples=3, height=32, width=64, seed=1)
+    assert len(synthetic) == 3 and synthetic[0]["left"].shape == (32, 64, 3)
+    with pytest.raises(Exception, match="needs a 'root' folder"):
+        build_dataset("kitti2015", None)
+    with pytest.raises(Exception, match="needs 'root'"):
+        build_dataset("pseudo", tmp_path)
