@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from las2 import StereoMatcher
     from las2.data import build_dataset
-    from las2.eval.benchmark_sets import RealMixBenchmark
+    from las2.eval.benchmark_sets import RealMixBenchmark, scored_ground_truth
     from las2.inference.sgbm import SGBMMatcher
     from las2.train.pseudo_label import MatcherTeacher, compute_masks
 
@@ -110,11 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     for i in range(len(data)):
         sample = data[i]
         left, right = sample["left"], sample["right"]
-        gt = np.asarray(sample["disparity"], dtype=np.float32)
-        valid = np.isfinite(gt) & (gt > 0) & (gt < 192)
-        if sample.get("valid") is not None:
-            valid &= np.asarray(sample["valid"], bool)
-        gt = np.where(valid, gt, 0.0)
+        gt, valid = scored_ground_truth(sample)
         d_label, keep = labels(left, right)
         pred = np.asarray(matcher.predict(left, right).disparity, dtype=np.float32)
         preds = {"model": pred, "sgbm": np.nan_to_num(np.asarray(sgbm.predict(left, right).disparity), nan=0.0)}

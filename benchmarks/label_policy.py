@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-skimage", action="store_true", help="leave out scikit-image's Motorcycle")
     args = parser.parse_args(argv)
 
-    from las2.eval.benchmark_sets import RealMixBenchmark
+    from las2.eval.benchmark_sets import RealMixBenchmark, scored_ground_truth
     from las2.eval.metrics import discontinuity_band
 
     data = RealMixBenchmark(args.root, include_skimage=not args.no_skimage)
@@ -116,15 +116,12 @@ def main(argv: list[str] | None = None) -> int:
     for i in range(len(data)):
         sample = data[i]
         left, right = sample["left"], sample["right"]
-        gt = np.asarray(sample["disparity"], dtype=np.float32)
-        valid = np.isfinite(gt) & (gt > 0) & (gt < 192)
-        if sample.get("valid") is not None:
-            valid &= np.asarray(sample["valid"], bool)
+        gt, valid = scored_ground_truth(sample)
         band = discontinuity_band(gt, valid)
         d_left, d_right = base(left, right)
         second = {name: t(left, right)[0] for name, t in seconds.items()}
         for name, keep in policy_masks(left, d_left, d_right, second).items():
-            row = score(keep, d_left, np.where(valid, gt, 0.0), valid, band)
+            row = score(keep, d_left, gt, valid, band)
             row["image"] = sample["meta"].get("name", str(i))
             per_policy.setdefault(name, []).append(row)
         print(f"scored {sample['meta'].get('name', i)}", file=sys.stderr)

@@ -77,23 +77,20 @@ def _step(model, runner, opt, left, right, gt, variant: str) -> dict[str, float]
 
 def _data_seconds(preset: str, batches: int) -> dict[str, object]:
     """Median seconds per batch of the preset's data pipeline (reading or rendering, augmentation, collation)."""
-    import numpy as np
 
-    from las2.data.collate import collate_stereo
-    from las2.train.batches import KeyedDataset
     from las2.train.config import load_config
-    from las2.train.dataset_specs import build_train_set, stage_transform
+    from las2.train.dataset_specs import build_loader
 
-    cfg = load_config(preset)
-    keyed = KeyedDataset(build_train_set(cfg), stage_transform(cfg), cfg.seed)
-    rng = np.random.default_rng(0)
+    cfg = load_config(preset, ["data.num_workers=0"])  # the trainer's batches, made in this process
+    stream = build_loader(cfg)
     times = []
     for _ in range(batches):
-        keys = [(0, int(i)) for i in rng.integers(0, len(keyed), cfg.batch.per_device)]
         t0 = time.perf_counter()
-        collate_stereo([keyed[k] for k in keys])
+        stream.next()
         times.append(time.perf_counter() - t0)
-    return {"preset": preset, "batch": cfg.batch.per_device, "seconds_per_batch": round(statistics.median(times), 4)}
+    stream.close()
+    per_device = cfg.per_device(1)
+    return {"preset": preset, "batch": per_device, "seconds_per_batch": round(statistics.median(times), 4)}
 
 
 def _end_to_end(preset: str, steps: int, skip: int, workers: int, overrides: list[str]) -> dict[str, object]:

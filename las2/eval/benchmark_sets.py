@@ -99,3 +99,14 @@ class RealMixBenchmark:
     def __repr__(self) -> str:
         sizes = ", ".join(f"{n}: {len(d)}" for n, d in self.parts)
         return f"RealMixBenchmark({self.root}, {sizes}, skimage: {int(self.include_skimage)})"
+
+
+def scored_ground_truth(sample: dict[str, Any], max_disp: float = 192.0) -> tuple[np.ndarray, np.ndarray]:
+    """A sample's ground truth as it is scored: (disparity float32 H×W px, 0 outside the mask; mask bool H×W of
+    the finite, positive disparities under ``max_disp`` that the sample's own ``valid`` keeps)."""
+    gt = np.asarray(sample["disparity"], dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(gt) & (gt > 0) & (gt < max_disp)
+    if sample.get("valid") is not None:
+        valid &= np.asarray(sample["valid"], bool)
+    return np.where(valid, gt, 0.0).astype(np.float32), valid

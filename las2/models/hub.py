@@ -7,13 +7,10 @@ from pathlib import Path
 from las2.errors import CheckpointError
 from las2.models.records import all_records
 
-OFFICIAL_REPO = "tomtomtommi/LiteAnyStereoV2"
-"""The authors' Hugging Face repository; each model record's ``official_file`` names its checkpoint there."""
 
-
-def official_files() -> dict[str, str]:
-    """``{model name: checkpoint file in OFFICIAL_REPO}`` for every model with an official release."""
-    return {r.name: r.official_file for r in all_records() if r.official_file is not None}
+def official_files() -> dict[str, tuple[str, str]]:
+    """``{model name: (Hugging Face repository, checkpoint file)}`` for every record with an official release."""
+    return {r.name: (r.hub_repo, r.official_file) for r in all_records() if r.official_file and r.hub_repo}
 
 
 def resolve_weights(spec: str | Path) -> Path:
@@ -47,7 +44,7 @@ def _download(target: str) -> Path:
         files = official_files()
         if variant not in files:
             raise CheckpointError(f"no official checkpoint named {variant!r}; known: {', '.join(files)}")
-        repo, filename = OFFICIAL_REPO, files[variant]
+        repo, filename = files[variant]
     else:
         parts = target.split("/")
         if len(parts) < 3:

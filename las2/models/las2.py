@@ -309,6 +309,10 @@ LAS2_L = LAS2Config("las2-l", (8, 16, 32), 8.0)
 # Records: the facts las2 keeps about each model (see las2.models.records) ------------------------------------
 
 
+AUTHORS_HUB_REPO = "tomtomtommi/LiteAnyStereoV2"
+"""The authors' Hugging Face repository of the LAS2 checkpoints (``LAS2_{S,M,L,H}.pth``)."""
+
+
 def _record(config: LAS2Config, label: str, agg_blocks: int, about: str, shipped: str | None = None) -> ModelRecord:
     return ModelRecord(
         name=config.name,
@@ -317,6 +321,7 @@ def _record(config: LAS2Config, label: str, agg_blocks: int, about: str, shipped
         label=label,
         config=config,
         model_class=LAS2,
+        hub_repo=AUTHORS_HUB_REPO,
         official_file=f"{label.replace('-', '_')}.pth",  # the file name in the authors' release
         shipped_file=shipped,
         agg_blocks=agg_blocks,

@@ -362,6 +362,7 @@ register(
         label="LAS2-H",
         config=LAS2_H,
         model_class=LAS2H,
+        hub_repo="tomtomtommi/LiteAnyStereoV2",  # the authors' release
         official_file="LAS2_H.pth",
         agg_blocks=30,  # M's aggregation, plus the iterative tail
         iterative=True,

@@ -35,9 +35,11 @@ class ModelRecord:
         config: the model's configuration object (e.g. :data:`las2.models.las2.LAS2_M`).
         model_class: the class ``build`` returns (used to find a built model's record).
         aliases: further names accepted by :func:`las2.create_model`.
-        official_file: the authors' checkpoint file name in :data:`las2.models.hub.OFFICIAL_REPO` (for
-            ``hf:official/<name>``), or None.
-        shipped_file: file under ``las2/assets/`` with trained weights shipped in the package, or None.
+        hub_repo: the Hugging Face repository holding ``official_file`` (the authors' release), or None.
+        official_file: the authors' checkpoint file name in ``hub_repo`` (weight tag ``<name>.official``, or the
+            weights spec ``hf:official/<name>``), or None.
+        shipped_file: file under ``las2/assets/`` with trained weights shipped in the package (weight tag
+            ``<name>.shipped``), or None.
         agg_blocks: number of FasterNet blocks in the checkpoint's aggregation (``cost_agg``): with ``iterative``
             it identifies which model a checkpoint holds.
         iterative: whether the model refines its estimate over ``iters`` iterations (LAS2-H).
@@ -51,6 +53,7 @@ class ModelRecord:
     config: Any = None
     model_class: type | None = None
     aliases: tuple[str, ...] = ()
+    hub_repo: str | None = None
     official_file: str | None = None
     shipped_file: str | None = None
     agg_blocks: int | None = None
@@ -60,6 +63,36 @@ class ModelRecord:
 
 _RECORDS: dict[str, ModelRecord] = {}
 _ALIASES: dict[str, str] = {}
+
+
+WEIGHT_TAGS = ("shipped", "official")
+"""Weight tags of a model name (``las2-s.shipped``, ``las2-m.official``): the weights a record names."""
+
+
+def split_tag(name: str) -> tuple[str, str | None]:
+    """``"las2-m.official"`` → ``("las2-m", "official")``; a name without a tag → ``(name, None)``. An unknown
+    tag is an :class:`~las2.errors.InputError`."""
+    base, dot, tag = str(name).strip().rpartition(".")
+    if not dot or not base.lower().startswith("las2"):
+        return str(name), None
+    tag = tag.lower()
+    if tag not in WEIGHT_TAGS:
+        from las2.errors import InputError
+
+        raise InputError(f"unknown weight tag {tag!r} in {name!r}; tags: {', '.join(WEIGHT_TAGS)}")
+    return base, tag
+
+
+def tagged_names() -> list[str]:
+    """Every ``<model>.<tag>`` whose weights a record names: ``.shipped`` where a file ships in the package,
+    ``.official`` where the authors released a checkpoint."""
+    out = []
+    for record in all_records():
+        if record.shipped_file:
+            out.append(f"{record.name}.shipped")
+        if record.official_file and record.hub_repo:
+            out.append(f"{record.name}.official")
+    return out
 
 
 def canonical_name(name: str) -> str:

@@ -44,9 +44,33 @@ def register_model(name: str, description: str = "") -> Callable[[Callable[..., 
     return decorator
 
 
-def list_models() -> list[str]:
-    """Names accepted by :func:`create_model`."""
-    return [record.name for record in all_records()]
+def list_models(tags: bool = False) -> list[str]:
+    """Names accepted by :func:`create_model`; with ``tags`` also the ``<name>.shipped`` / ``<name>.official``
+    names of the weights the records name (:func:`las2.models.records.tagged_names`)."""
+    names = [record.name for record in all_records()]
+    if tags:
+        from las2.models.records import tagged_names
+
+        names += tagged_names()
+    return names
+
+
+def _tag_weights(record: Any, tag: str, weights: Any) -> Any:
+    """The weights of ``<record>.<tag>``: the shipped file, or the authors' checkpoint (downloaded)."""
+    from las2.errors import InputError
+
+    if weights is not None:
+        raise InputError(f"{record.name}.{tag} names its weights; drop the weights argument")
+    if tag == "official":
+        if not (record.official_file and record.hub_repo):
+            raise InputError(f"the authors released no checkpoint for {record.name}")
+        return f"hf:official/{record.name}"
+    from las2.models.pretrained import default_weights
+
+    path = default_weights(record.name)
+    if path is None:
+        raise InputError(f"no trained weights ship with las2 for {record.name}")
+    return path
 
 
 def model_description(name: str) -> str:
@@ -80,7 +104,12 @@ def create_model(
     Returns:
         The model in eval mode, on the CPU, fp32.
     """
+    from las2.models.records import split_tag
+
+    name, tag = split_tag(name)
     record = get_record(name)
+    if record is not None and tag is not None:
+        weights = _tag_weights(record, tag, weights)
     if record is None:
         from las2.errors import InputError
 

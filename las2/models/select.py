@@ -29,6 +29,28 @@ class ModelChoice:
     description: str
 
 
+def _tagged_weights(name: str, tag: str, weights: str | Path | None) -> str | Path | None:
+    """The weights spec a ``<name>.<tag>`` model means (``weights`` must be left at ``"default"``)."""
+    from las2.models.records import get_record
+
+    if weights not in ("default", None) or weights is None:
+        raise InputError(f"{name}.{tag} names its weights; drop the weights argument (--weights)")
+    record = get_record(name)
+    if tag == "official":
+        if not (record.official_file and record.hub_repo):
+            raise InputError(f"the authors released no checkpoint for {name}")
+        return f"hf:official/{name}"
+    if not record.shipped_file:
+        raise InputError(f"no trained weights ship with las2 for {name}; tagged names: {_tagged_list()}")
+    return "default"
+
+
+def _tagged_list() -> str:
+    from las2.models.records import tagged_names
+
+    return ", ".join(tagged_names())
+
+
 def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     """Resolve a model name (or None) and a weights argument to one variant and its weights.
 
@@ -47,9 +69,16 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     from las2.models.registry import canonical_name, list_models
 
     weights = weights_spec(weights)
+    tag = None
+    if model is not None:
+        from las2.models.records import split_tag
+
+        model, tag = split_tag(model)
     name = canonical_name(model) if model is not None else None
     if name is not None and name not in list_models():
         raise InputError(f"unknown model {model!r}; choose one of: {', '.join(list_models())}")
+    if tag is not None:
+        weights = _tagged_weights(name, tag, weights)
     if weights is None or str(weights) == "default":
         return _shipped_or_random(name or default_model(), weights)
     from las2.models.hub import official_variant, resolve_weights
@@ -90,7 +119,7 @@ def _shipped_or_random(name: str, weights: str | None) -> ModelChoice:
     if shipped is None:
         warnings.warn(
             f"no trained weights ship with las2 for {name}; using random initialisation "
-            "(pass weights=<checkpoint> for meaningful disparities)",
+            "(give a checkpoint for meaningful disparities: --weights FILE, in Python weights=FILE)",
             stacklevel=4,
         )
         return ModelChoice(name, None, "random initialisation (no trained weights ship for this model)")

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import DatasetError, InputError
-from las2.train.batches import MixedDataset
+from las2.train.batches import BatchStream, KeyedDataset, MixedDataset
 from las2.train.config import TrainConfig, expand_path
 
 _SPEC_KEYS = ("name", "root", "repeat", "label", "protocol")
@@ -246,4 +246,24 @@ def protocol_for(spec: dict[str, Any], max_disp: float) -> Any:
         metrics,
         dict.fromkeys(metrics, IMAGE_MEAN),
         max_disp=float(max_disp),
+    )
+
+
+def build_loader(
+    cfg: TrainConfig, rank: int = 0, world: int = 1, *, train_set: Any = None, pin_memory: bool = False
+) -> BatchStream:
+    """The training batches of ``cfg`` for process ``rank`` of ``world``: the ``data.train`` specs mixed
+    (:func:`build_train_set`, unless ``train_set`` is given), each sample keyed and transformed by the stage
+    (:class:`StageTransform`), in a resumable rank-sharded :class:`las2.train.batches.BatchStream` of
+    ``cfg.per_device(world)`` samples with ``data.num_workers`` loader processes. The trainer and
+    ``benchmarks/train_step.py`` both read their batches from it."""
+    keyed = KeyedDataset(train_set if train_set is not None else build_train_set(cfg), stage_transform(cfg), cfg.seed)
+    return BatchStream(
+        keyed,
+        cfg.per_device(world),
+        rank,
+        world,
+        cfg.seed,
+        num_workers=cfg.data.num_workers,
+        pin_memory=pin_memory,
     )

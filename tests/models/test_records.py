@@ -6,6 +6,7 @@ import ast
 from pathlib import Path
 
 import pytest
+import torch
 
 import las2
 from las2.errors import InputError
@@ -30,8 +31,8 @@ def test_record_describes_the_model_it_builds(record):
 
 
 def test_files_come_from_the_records():
-    assert official_files() == {r.name: r.official_file for r in all_records() if r.official_file}
-    assert official_files()["las2-m"] == "LAS2_M.pth"
+    assert official_files() == {r.name: (r.hub_repo, r.official_file) for r in all_records() if r.official_file}
+    assert official_files()["las2-m"] == ("tomtomtommi/LiteAnyStereoV2", "LAS2_M.pth")
     assert official_variant("hf:official/las2-h") == "las2-h"
     assert SHIPPED == {"las2-s": "las2_s.safetensors"}
     assert get_record("LAS2_M") is get_record("las2m") is get_record("las2-m")
@@ -87,16 +88,43 @@ def _reaches(edges: dict[str, set[str]], start: str, goal: str) -> bool:
 
 
 def test_no_import_circle_among_models_and_no_low_module_imports_up():
+    """The layers, bottom up: models → deploy → inference → data → rig / eval → outputs, train → commands, serve,
+    cli. No module imports one of a layer above its own, and the lower layers hold no import circle."""
     edges = _import_edges()
-    layers = ("models", "deploy", "data", "eval")
-    low_modules = ("las2.inference.padding", "las2.inference.prediction")
-    low = [m for m in edges if (m.count(".") and m.split(".")[1] in layers) or m in low_modules]
+    order = ["models", "deploy", "inference", "data", "rig|eval", "outputs|train", "commands|serve|cli"]
+    rank = {part: i for i, layer in enumerate(order) for part in layer.split("|")}
+
+    def layer(module: str) -> int | None:
+        parts = module.split(".")
+        return rank.get(parts[1]) if len(parts) > 1 else None
+
+    low = [m for m in edges if (layer(m) or 0) <= rank["inference"] and layer(m) is not None]
     circles = sorted(m for m in low if _reaches(edges, m, m))
     assert circles == []
     up = sorted(
-        (m, t)
-        for m in low
-        for t in edges[m]
-        if t in ("las2.inference.api", "las2.cli", "las2.inference.matchers") or ".commands" in t
+        (m, t) for m in edges for t in edges[m] if layer(m) is not None and layer(t) is not None and layer(t) > layer(m)
     )
     assert up == []
+
+
+def test_weight_tags_name_the_records_weights():
+    import las2.models.pretrained
+    from las2.models.records import split_tag, tagged_names
+    from las2.models.registry import list_models
+
+    assert split_tag("las2-m.official") == ("las2-m", "official") and split_tag("las2-s") == ("las2-s", None)
+    with pytest.raises(InputError, match="unknown weight tag"):
+        split_tag("las2-s.best")
+    assert "las2-s.shipped" in tagged_names() and "las2-m.official" in tagged_names()
+    assert "las2-m.shipped" not in tagged_names()  # no trained LAS2-M ships in the package
+    assert set(list_models(tags=True)) == set(list_models()) | set(tagged_names())
+    shipped = las2.create_model("las2-s.shipped")
+    reference = las2.create_model("las2-s", weights=las2.models.pretrained.default_weights("las2-s"))
+    for a, b in zip(shipped.state_dict().values(), reference.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(InputError, match="drop the weights argument"):
+        las2.create_model("las2-s.shipped", weights="x.pth")
+    with pytest.raises(InputError, match="no trained weights ship"):
+        las2.create_model("las2-m.shipped")
+    matcher = las2.StereoMatcher("las2-s.shipped", optimize=False)
+    assert matcher.model_name == "las2-s" and matcher.weights_description.startswith("shipped")
