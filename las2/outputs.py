@@ -11,48 +11,21 @@ from pathlib import Path
 import numpy as np
 
 from las2.atomic import atomic_write
+from las2.eval.visualize import (  # noqa: F401  (the colour rule lives there; re-exported for the writers' users)
+    COLOUR_MARGIN,
+    COLOUR_PERCENTILES,
+    colorize,
+    colour_range,
+    describe_colour_ranges,
+    turbo,
+)
 
 OUTPUT_KINDS = ("pfm", "png16", "npy", "color", "conf", "ply")
 KITTI_SCALE = 256.0
 
-# Polynomial fit of Google's Turbo colormap (degree 5 per channel), coefficients for x^0..x^5.
-_TURBO = np.array(
-    [
-        [0.13572138, 4.61539260, -42.66032258, 132.13108234, -152.94239396, 59.28637943],
-        [0.09140261, 2.19418839, 4.84296658, -14.18503333, 4.27729857, 2.82956604],
-        [0.10667330, 12.64194608, -60.58204836, 110.36276771, -89.90310912, 27.34824973],
-    ]
-)
-
-
-# zlib level of the PNGs las2 writes: 3 is about 3x faster than PIL's default 6 (a KITTI-size colour map: 48
-# against 141 ms) for files about 13 % larger; PNG is lossless at every level.
+# zlib level of the PNGs las2 writes: faster than PIL's default 6 for files a little larger (docs/deployment.md);
+# PNG is lossless at every level.
 PNG_COMPRESS_LEVEL = 3
-
-
-def turbo(values: np.ndarray) -> np.ndarray:
-    """Turbo colormap: values in [0, 1] (any shape) → uint8 RGB (shape + (3,))."""
-    x = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0)
-    rgb = np.empty(x.shape + (3,), dtype=np.uint8)
-    for channel, coefficients in enumerate(_TURBO):  # Horner's rule, one channel at a time
-        value = np.full_like(x, coefficients[5])
-        for c in coefficients[4::-1]:
-            value *= x
-            value += c
-        np.clip(value, 0.0, 1.0, out=value)
-        rgb[..., channel] = value * 255.0 + 0.5
-    return rgb
-
-
-def colorize(disparity: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> np.ndarray:
-    """Disparity H×W → turbo RGB uint8 H×W×3 (near = red, far = blue); range defaults to the map's min/max."""
-    d = np.asarray(disparity, dtype=np.float64)
-    finite = np.isfinite(d)
-    lo = float(d[finite].min()) if vmin is None and finite.any() else float(vmin or 0.0)
-    hi = float(d[finite].max()) if vmax is None and finite.any() else float(vmax if vmax is not None else 1.0)
-    rgb = turbo((np.where(finite, d, lo) - lo) / max(hi - lo, 1e-6))
-    rgb[~finite] = 0
-    return rgb
 
 
 def _save_png(path: Path, array: np.ndarray) -> None:
@@ -95,6 +68,7 @@ def save_png16(path: str | Path, disparity: np.ndarray) -> int:
 
 
 def save_color(path: str | Path, disparity: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> None:
+    """Turbo colour PNG of an H×W disparity (px) on :func:`colour_range`'s range (``vmin`` / ``vmax`` fix it)."""
     _save_png(Path(path), colorize(disparity, vmin, vmax))
 
 
@@ -146,9 +120,10 @@ def write_outputs(
     """Write the requested files for one pair into ``out_dir``; returns the paths written.
 
     ``kinds`` among ``pfm`` (``NAME_disp.pfm``), ``png16`` (KITTI 16-bit PNG ``NAME_disp.png``), ``npy``,
-    ``color`` (``NAME_color.png``, turbo between ``vmin`` and ``vmax``), ``conf`` (``NAME_conf.png``; skipped with a
-    warning when ``confidence`` is None) and ``ply`` (``NAME.ply``, points in metres from ``intrinsics``, coloured
-    by ``left_rgb``, nearer than ``max_depth``). ``disparity``: H×W float32 pixels.
+    ``color`` (``NAME_color.png``, turbo on :func:`colour_range`'s range, ``vmin`` / ``vmax`` fixing its ends),
+    ``conf`` (``NAME_conf.png``; skipped with a warning when ``confidence`` is None) and ``ply`` (``NAME.ply``,
+    points in metres from ``intrinsics``, coloured by ``left_rgb``, nearer than ``max_depth``). ``disparity``:
+    H×W float32 pixels.
     """
     written = []
     for kind in kinds:

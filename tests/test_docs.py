@@ -3,7 +3,10 @@
 - Every ```python block of README.md, docs/*.md and las2/configs/README.md runs, in a fresh interpreter, in a
   folder that holds what a user would have: ``left.png``/``right.png`` (a crop of scikit-image's Motorcycle
   pair) and ``LAS2_{S,M,L,H}.pth`` (random-weights checkpoints standing in for the authors' files). A block whose
-  first line is ``# needs: <reason>`` (a download, a GPU) is skipped with that reason; there are few of them.
+  first line is ``# needs: <reason>`` says what it needs beyond las2 and a pair. When every file the reason names
+  (``LAS2_M.pth``, ``las2_s.onnx``, ...) is in that folder (a stand-in, or written by an earlier block of the same
+  page), the block runs; otherwise (a download, a GPU, a rig) it is skipped with that reason, and there are few of
+  those.
 - Every ``las2 ...`` command line (also ``torchrun ... -m las2.cli ...``) of a ```bash block is parsed with the
   real CLI parser, so a misspelt sub-command, option or choice fails here. Other lines (``python -m``, scripts)
   are checked for existence of the module or file they name.
@@ -43,10 +46,36 @@ PYTHON = [(p, line, code) for p in DOCS for line, code in code_blocks(p, "python
 BASH = [(p, line, code) for p in DOCS for line, code in code_blocks(p, "bash")]
 
 
+FIXTURE_FILES = {"left.png", "right.png", *(f"LAS2_{v}.pth" for v in "SMLH")}
+NEEDED_FILE = re.compile(r"[\w.-]+\.(?:pth|onnx|safetensors|yaml|json|png|mp4)\b")
+
+
+def needed_files(code: str) -> list[str] | None:
+    """The files a block's ``# needs:`` line names, ``[]`` for a reason that names none, None without the line."""
+    m = NEEDS.match(code.splitlines()[0])
+    return NEEDED_FILE.findall(m.group(1)) if m else None
+
+
+def runs_here(path: Path, code: str) -> bool:
+    """Whether a ``# needs:`` block can run with the docs test's folder: every file it names is a stand-in of
+    the folder or appears in an earlier python block of the same page (which writes it there first)."""
+    files = needed_files(code)
+    if not files:
+        return files is None
+    earlier = "".join(c for p, _, c in PYTHON[: [c for _, _, c in PYTHON].index(code)] if p == path)
+    return all(name in FIXTURE_FILES or name in earlier for name in files)
+
+
 def test_docs_have_code_blocks():
     assert len(PYTHON) >= 4 and len(BASH) >= 6
-    skipped = [code for _, _, code in PYTHON if NEEDS.match(code.splitlines()[0])]
+    skipped = [code for path, _, code in PYTHON if not runs_here(path, code)]
     assert len(skipped) <= 2, "keep the blocks that cannot run here few"
+    readme = [code for path, _, code in PYTHON if path.name == "README.md" and path.parent == REPO]
+    quick = readme[0]
+    assert needed_files(quick) is None and "StereoMatcher()" in quick, "the Quick start starts with the shipped model"
+    for code in readme:  # the authors' weights are labelled wherever a README block uses them
+        named = set(re.findall(r"LAS2_[SMLH]\.pth", code))
+        assert named <= set(needed_files(code) or []), f"label the block that needs {sorted(named)}"
 
 
 @pytest.fixture(scope="module")
@@ -74,9 +103,8 @@ def user_folder(tmp_path_factory) -> Path:
 @pytest.mark.slow
 @pytest.mark.parametrize("path, line, code", PYTHON, ids=[_id(p, n) for p, n, _ in PYTHON])
 def test_python_block_runs(path, line, code, user_folder):
-    first = code.splitlines()[0]
-    if m := NEEDS.match(first):
-        pytest.skip(f"{_id(path, line)} needs {m.group(1)}")
+    if not runs_here(path, code) or any(not (user_folder / f).is_file() for f in needed_files(code) or []):
+        pytest.skip(f"{_id(path, line)} needs {NEEDS.match(code.splitlines()[0]).group(1)}")
     if "onnx" in code:
         pytest.importorskip("onnxruntime", reason="the block uses onnxruntime (extra las2[onnx])")
     env = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore"}
@@ -173,11 +201,14 @@ def test_ci_runs_the_readme_test_command():
     assert len(commands) == 2
     demo, tests = commands
     assert demo.endswith(".venv/bin/las2 demo") and "pip install torch==2.13.0 -e ." in demo
-    assert tests.endswith("-m pytest -q")
-    ci = (REPO / ".ci" / "run").read_text().splitlines()
-    assert tests in [line.strip() for line in ci]
+    assert tests.endswith('-m pytest -q -m "not slow"')  # the fast tier
+    ci = [line.strip() for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    assert tests in ci
+    slow = [i for i, line in enumerate(ci) if line.endswith("-m pytest -q -m slow")]
+    assert slow and slow[0] > ci.index(tests), ".ci/run runs the slow tier after the README's command"
     assert "source .venv/bin/activate" in readme  # the bare `las2` commands need the environment on PATH
     assert "download.pytorch.org/whl/cpu" in readme  # the CPU-only route
+    assert setup.index("Which torch you get") < setup.index("```bash"), "the torch routes come before the commands"
 
 
 def code_blocks_text(text: str, language: str) -> list[tuple[int, str]]:

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from las2.outputs import _TURBO, colorize, save_color, save_confidence, save_png16, turbo
+from las2.eval.visualize import _TURBO
+from las2.outputs import colorize, save_color, save_confidence, save_png16, turbo
 
 
 def test_turbo_is_the_polynomial_fit_rounded_to_uint8() -> None:

@@ -52,13 +52,46 @@ def check_number(
     return value
 
 
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask, ``os.sched_getaffinity``; where the system has
+    none, ``os.cpu_count()``)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+_warned_threads: set[tuple[int, int]] = set()  # (threads, cores) pairs already warned about in this process
+
+
+def warn_threads_above_cores(threads: int | None) -> bool:
+    """Warn once per process when ``--threads`` asks for more threads than :func:`usable_cores`, naming both
+    numbers (extra threads only wait for the cores the others hold). Returns whether the count exceeds them."""
+    import warnings
+
+    cores = usable_cores()
+    if threads is None or threads <= cores:
+        return False
+    if (threads, cores) not in _warned_threads:
+        _warned_threads.add((threads, cores))
+        warnings.warn(
+            f"--threads {threads} is more than the {cores} CPU core(s) this process can use; the extra threads "
+            f"only wait for the busy ones and make inference slower: use --threads {cores} or fewer",
+            stacklevel=2,
+        )
+    return True
+
+
 def check_model_options(args: argparse.Namespace) -> None:
     """Bounds of --threads and --iters, and no --weights for SGBM (shared by every command with model options).
 
     ``--threads``: at least 1 everywhere (0 is refused, as by ``las2 bench``; leave the option out for torch's
-    own choice).
+    own choice); more than the usable cores is allowed with one warning (:func:`warn_threads_above_cores`).
     """
     check_number(getattr(args, "threads", None), "--threads", ge=1, le=MAX_THREADS)
+    warn_threads_above_cores(getattr(args, "threads", None))
     check_number(getattr(args, "iters", None), "--iters", ge=1, le=MAX_ITERS)
     from las2.inference.classical import is_classical
     from las2.weights_spec import weights_spec
@@ -125,7 +158,12 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
         "--iters", type=int, default=None, help=f"LAS2-H refinement iterations, 1..{MAX_ITERS} (default 4)"
     )
     parser.add_argument(
-        "--threads", type=int, default=None, help="CPU threads for torch, at least 1 (default: torch's choice)"
+        "--threads",
+        type=int,
+        default=None,
+        help=f"CPU threads for torch, at least 1 (default: torch's choice). More than the CPU cores this process "
+        f"can use ({usable_cores()} here) makes inference slower, not faster: the extra threads wait for busy "
+        "cores (a warning says so)",
     )
     parser.add_argument(
         "--optimize",
@@ -136,7 +174,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
     )
     parser.add_argument(
         "--precision",
-        choices=("fp32", "bf16"),
+        choices=("fp32", "bf16", "fp16"),
         default="fp32",
         help="bf16: with --optimize, bfloat16 weights on oneDNN/AMX kernels (~2x faster on CPUs with AMX, "
         "disparity within 0.01 px EPE of fp32); without it, bf16 autocast. Falls back to fp32 with a warning "

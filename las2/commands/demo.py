@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from las2.commands.common import bound_heap_for, build_matcher, check_model_options, prepare_output_dir
     from las2.eval.benchmark_sets import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
-    from las2.outputs import write_outputs
+    from las2.outputs import colour_range, write_outputs
 
     check_model_options(args)
     prepare_output_dir(args.output_dir)
@@ -51,14 +51,15 @@ def run(args: argparse.Namespace) -> int:
     result = matcher.predict(left, right)
     elapsed = time.perf_counter() - start
     out_dir = Path(args.output_dir)
+    vmin, vmax = colour_range(gt, valid)  # the ground truth's colour range
     written = write_outputs(
         out_dir,
         "motorcycle",
         ["pfm", "color", "conf"],
         result.disparity,
         result.confidence,
-        vmin=0.0,
-        vmax=float(gt[valid].max()),
+        vmin=vmin,
+        vmax=vmax,
     )
     print(f"pair:    Middlebury 2014 Motorcycle (scikit-image), {left.shape[1]}x{left.shape[0]}, {elapsed:.2f} s")
     print(f"EPE:     {epe(result.disparity, gt, valid):.3f} px")

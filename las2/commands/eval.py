@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     print(summary_text(doc))
     if result.failures:
         for message in result.failures[:5]:
-            print(f"  failed: {message}", file=sys.stderr)
+            print(f"las2 eval: failed: {message}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     if result.counts["evaluated"] == 0:
         print("las2: warning: no image with ground truth was evaluated", file=sys.stderr)

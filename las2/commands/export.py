@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         compare_onnx,
         export_onnx,
     )
-    from las2.deploy.sample import sample_pair
+    from las2.inference.sample import sample_pair
     from las2.errors import InputError, Las2Error
     from las2.outputs import atomic_write
 
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
             check = compare_onnx(tmp, model, left, right, iters=iters, threads=args.threads)
             status = "ok" if check.passed(tolerance) else "FAILED"
             print(
-                f"check {height}x{width} ({pair}): onnxruntime vs PyTorch fp32: max |dd| = "
+                f"las2 export: check {height}x{width} ({pair}): onnxruntime vs PyTorch fp32: max |dd| = "
                 f"{check.disparity_max_abs:.3g} px, mean {check.disparity_mean_abs:.3g} px, confidence max "
                 f"{check.confidence_max_abs:.3g} -> {status} (tolerance {tolerance:g} px)",
                 file=sys.stderr,
@@ -148,6 +148,6 @@ def run(args: argparse.Namespace) -> int:
                     f"{height}x{width} (tolerance {tolerance:g} px); {args.output} was not written"
                 )
         size_mb = tmp.stat().st_size / 1e6
-    print(f"wrote {args.output} ({size_mb:.1f} MB)", file=sys.stderr)
+    print(f"las2 export: wrote {args.output} ({size_mb:.1f} MB)", file=sys.stderr)
     print(args.output)
     return 0

@@ -9,6 +9,11 @@ from las2.errors import InputError
 from las2.inference.scaling import MIN_SCALE
 
 MODEL_RANGE = 192.0  # px: the disparity range of the LAS2 models (and of SGBM's default search)
+LARGE_IMAGE_MPX = 40.0
+"""Megapixels (of the image the model runs on) above which ``las2 predict`` warns about memory and time."""
+BYTES_PER_PIXEL = 105
+"""Peak memory of one LAS2-S fp32 prediction per input pixel (bytes; measured in docs/deployment.md, "One pair,
+start to exit"), for the estimate in the large-image warning. Larger models need more."""
 
 
 def add_scale_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,6 +33,28 @@ def add_scale_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"largest disparity in the scene (px, up to {MODEL_RANGE / MIN_SCALE:g}); picks --scale so that it "
         "fits the model's 192 px",
     )
+
+
+def warn_if_large(height: int, width: int, scale: float = 1.0) -> bool:
+    """Warn (one ``las2: warning:`` line) when a height×width image, resized by ``scale``, has more than
+    :data:`LARGE_IMAGE_MPX` megapixels: its size, the memory it needs (:data:`BYTES_PER_PIXEL`) and the
+    ``--scale`` that brings it under the bound. Returns whether it warned."""
+    import math
+    import warnings
+
+    pixels = height * width * scale * scale
+    if pixels <= LARGE_IMAGE_MPX * 1e6:
+        return False
+    fit = math.floor(100 * math.sqrt(LARGE_IMAGE_MPX * 1e6 / (height * width))) / 100
+    at = f" at scale {scale:.3g}" if scale != 1.0 else ""
+    warnings.warn(
+        f"the pair is {width}×{height} px ({height * width / 1e6:.0f} Mpx){at}: predicting it needs about "
+        f"{pixels * BYTES_PER_PIXEL / 1e9:.1f} GB of memory with LAS2-S (more with larger models) and minutes on "
+        f"a CPU; --scale {max(fit, MIN_SCALE):g} runs it at {LARGE_IMAGE_MPX:g} Mpx and returns the disparity at "
+        "full size",
+        stacklevel=2,
+    )
+    return True
 
 
 def check_predict_args(args: argparse.Namespace) -> None:

@@ -1,15 +1,16 @@
 # Smoke test of the whole stage-1 pipeline with the real LAS2-S on procedural scenes (no dataset needed):
-#   las2 train las2:cpu-smoke --out runs/smoke --max-steps 10            (about a minute on 2 CPU cores)
+#   las2 train las2:cpu-smoke --out runs/smoke --max-steps 10
 #   las2 train las2:cpu-smoke --out runs/smoke --max-steps 20 --resume   (continues from last.pt)
-# 96×192 crops of 128×256 renders (disparities up to 64 px), batch 2, a 300-step one-cycle schedule.
+#   torchrun --nproc_per_node 2 -m las2.cli train las2:cpu-smoke --out runs/smoke2 --max-steps 10   (or 4)
+# 96×192 crops of 128×256 renders (disparities up to 64 px), batch 4 split over the processes (batch.per_device
+# is not set: 4 on one process, 2 on two, 1 on four), a 300-step one-cycle schedule.
 base: _cpu.yaml
 stage: 1
 steps: 300
 model:
   name: las2-s
 batch:
-  total: 2
-  per_device: 2
+  total: 4
 data:
   crop: [96, 192]
   train:

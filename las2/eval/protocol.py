@@ -75,7 +75,7 @@ PROTOCOLS: dict[str, Protocol] = {
     "eth3d": Protocol("eth3d", "ETH3D", ("bad1.0", "epe"), {"bad1.0": IMAGE_MEAN, "epe": IMAGE_MEAN}, use_nonocc=True),
     **{f"middlebury-{r}": _bad2(f"middlebury-{r}", f"Middlebury ({r.upper()})") for r in ("f", "h", "q")},
     "real-mix": _bad2("real-mix", "Real pairs (MiddEval3 Q, ETH3D, KITTI 2015, scikit-image Motorcycle)"),
-    "folder": _bad2("folder", "Your own pairs (folder layout)"),
+    "folder": _bad2("folder", "your own pairs (folder layout)"),
     "drivingstereo-weather": Protocol(
         "drivingstereo-weather",
         "DrivingStereo weather",

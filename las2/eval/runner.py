@@ -347,8 +347,9 @@ def _save_images(
     from las2.eval.visualize import colorize_disparity, colorize_error
 
     folder.mkdir(parents=True, exist_ok=True)
-    finite_gt = gt[mask] if mask.any() else pred[np.isfinite(pred)]
-    vmax = float(np.percentile(finite_gt, 99)) if finite_gt.size else None
+    from las2.eval.visualize import colour_range
+
+    vmin, vmax = colour_range(gt, mask) if mask.any() else colour_range(pred)  # the ground truth's range
     threshold = float(protocol.headline[3:]) if protocol.headline.startswith("bad") else 3.0
-    Image.fromarray(colorize_disparity(pred, vmax=vmax)).save(folder / f"{stem}_disp.png")
+    Image.fromarray(colorize_disparity(pred, vmin, vmax)).save(folder / f"{stem}_disp.png")
     Image.fromarray(colorize_error(pred, gt, mask, threshold=threshold)).save(folder / f"{stem}_error.png")

@@ -57,8 +57,22 @@ def read_image(path: str | Path, error: type[Exception] = InputError) -> np.ndar
             return pil_to_uint8(image)
     except UnidentifiedImageError:
         raise error(f"not an image file: {path}") from None
+    except Image.DecompressionBombError:  # PIL refuses to decode above 2 × Image.MAX_IMAGE_PIXELS
+        raise error(too_large_message(path)) from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise error(f"cannot read image {path} (truncated or corrupt?): {exc}") from None
+
+
+def too_large_message(path: str | Path) -> str:
+    """Why an image above PIL's decoding limit (2 × ``PIL.Image.MAX_IMAGE_PIXELS``) cannot be read, in one
+    sentence naming the file."""
+    from PIL import Image
+
+    limit = 2 * (Image.MAX_IMAGE_PIXELS or 0) / 1e6
+    return (
+        f"cannot read image {path}: it has more than {limit:.0f} Mpx, which PIL refuses to decode (a guard "
+        "against decompression bombs); downscale it first"
+    )
 
 
 def pil_to_uint8(image: Any) -> np.ndarray:
@@ -158,6 +172,12 @@ def tensor_to_rgb(tensor: Any, keep_uint8: bool = False) -> np.ndarray:
     return array_to_rgb(t.permute(1, 2, 0).float().numpy())
 
 
+def _is_tensor(image: Any) -> bool:
+    import torch  # already imported (or being imported by another thread, which this waits for)
+
+    return isinstance(image, torch.Tensor)
+
+
 def to_rgb(image: Any, keep_uint8: bool = False) -> np.ndarray:
     """Any supported image input → RGB float32 H×W×3 in 0..255, checked to be at least 32×32.
 
@@ -165,18 +185,14 @@ def to_rgb(image: Any, keep_uint8: bool = False) -> np.ndarray:
     PIL images, uint8/uint16 arrays and uint8 tensors — stay uint8 H×W×3: the same values in a quarter of the
     memory (what :class:`las2.StereoMatcher` and ``las2 predict`` pass to the models). Float input stays float32.
     """
-    try:
-        import torch
+    import sys
 
-        is_tensor = isinstance(image, torch.Tensor)
-    except ImportError:  # pragma: no cover
-        is_tensor = False
     if isinstance(image, (str, Path)):
         rgb = load_image(image, keep_uint8)
-    elif is_tensor:
-        rgb = tensor_to_rgb(image, keep_uint8)
     elif isinstance(image, np.ndarray):
         rgb = array_to_rgb(image, keep_uint8)
+    elif "torch" in sys.modules and _is_tensor(image):  # a tensor means torch is imported: paths do not import it
+        rgb = tensor_to_rgb(image, keep_uint8)
     elif hasattr(image, "mode") and hasattr(image, "size"):  # PIL image
         rgb = pil_to_rgb(image, keep_uint8)
     else:

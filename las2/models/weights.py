@@ -8,6 +8,7 @@ or ``{"state_dict": ...}``, with or without a ``module.`` prefix on every key. `
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,7 +50,11 @@ def load_checkpoint_file(path: str | Path, what: str = "checkpoint") -> object:
             from safetensors.torch import load_file
 
             return load_file(str(path))
-        return torch.load(str(path), map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            # torch's advice about pickle protocols other than 2: the load below either works or is refused
+            # with las2's own sentence, so the advice adds nothing
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            return torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # corrupt file, pickled objects refused by weights_only, ...
         raise CheckpointError(f"cannot read {what} {path}: {_unreadable_reason(path, kind, exc)}") from None
 

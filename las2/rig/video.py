@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from las2.errors import InputError
+from las2.eval.visualize import colour_range
 from las2.inference.pipeline import put_unless_stopped
 
 __all__ = [
@@ -353,17 +354,6 @@ class VideoStats:
         return self.frames / self.inference_seconds if self.inference_seconds > 0 else float("nan")
 
 
-def colour_range(disparity: np.ndarray, headroom: float = 0.1) -> tuple[float, float]:
-    """A colour range for a video from one disparity map: its 1st–99th percentiles, the top widened by
-    ``headroom`` of the span (nearer objects may enter later)."""
-    d = np.asarray(disparity, dtype=np.float64)
-    d = d[np.isfinite(d)]
-    if not d.size:
-        return 0.0, 1.0
-    lo, hi = (float(v) for v in np.percentile(d, [1.0, 99.0]))
-    return lo, max(hi + headroom * (hi - lo), lo + 1e-3)
-
-
 def predict_video(
     matcher: Any,
     frames: Iterable[tuple[np.ndarray, np.ndarray]],
@@ -391,7 +381,8 @@ def predict_video(
         output: the colour video (suffix picks the codec), or None for no video.
         fps: frame rate written into the video.
         vmin, vmax: colour range in px. By default fixed for the whole video from the first frame
-            (:func:`colour_range`), so colours do not flicker; ``per_frame_range`` rescales every frame instead.
+            (:func:`las2.outputs.colour_range`: 1st–99th percentile of the valid disparities, plus a margin), so
+            colours do not flicker; ``per_frame_range`` applies that rule to every frame instead.
         on_frame: called as ``on_frame(index, disparity, prediction)`` in the encoding thread, with the
             post-processed disparity (e.g. to save PFM/NPY).
         postprocess: applied to each disparity before colouring and ``on_frame`` (e.g. un-rectification).
@@ -399,17 +390,16 @@ def predict_video(
     Returns:
         :class:`VideoStats`.
     """
-    from las2.outputs import colorize
+    from las2.eval.visualize import colorize
 
     writer = VideoWriter(output, fps) if output is not None else None
     fixed: list[tuple[float, float]] = []
 
     def frame_range(disparity: np.ndarray) -> tuple[float | None, float | None]:
         if per_frame_range:
-            return vmin, vmax  # None: that frame's own min / max
+            return vmin, vmax  # None: that frame's own colour_range
         if not fixed:
-            lo, hi = colour_range(disparity)
-            fixed.append((lo if vmin is None else float(vmin), hi if vmax is None else float(vmax)))
+            fixed.append(colour_range(disparity, vmin=vmin, vmax=vmax))
         return fixed[0]
 
     def encode(item: tuple[int, Any]) -> None:

@@ -12,7 +12,9 @@ lists; the index one past the end appends, e.g. ``data.train.1.name=synthetic``)
 :class:`InputError`, so a typo never silently trains with defaults.
 
 The total batch is ``batch.total = batch.per_device × world_size × accumulation``; the trainer derives the
-accumulation and refuses a total that does not divide.
+accumulation and refuses a total that does not divide. Without ``batch.per_device`` each process takes
+``batch.total / world_size`` samples a step (no accumulation), so a preset runs unchanged on any process count
+that divides its total.
 """
 
 from __future__ import annotations
@@ -78,10 +80,13 @@ class DataSection:
 
 @dataclass
 class BatchSection:
-    """``total`` samples per optimiser step = ``per_device`` × processes × accumulation."""
+    """``total`` samples per optimiser step = ``per_device`` × processes × accumulation.
+
+    ``per_device`` None (not given): ``total / processes``, without accumulation (:meth:`TrainConfig.per_device`).
+    """
 
     total: int = 128
-    per_device: int = 8
+    per_device: int | None = None
 
 
 @dataclass
@@ -214,7 +219,7 @@ class TrainConfig:
             raise InputError(f"loss.type must be one of {LOSS_TYPES} (got {self.loss.type!r})")
         if len(self.data.crop) != 2 or any(int(c) <= 0 or int(c) % 32 for c in self.data.crop):
             raise InputError(f"data.crop must be [H, W] with multiples of 32 (got {self.data.crop})")
-        if self.batch.per_device <= 0 or self.batch.total <= 0:
+        if self.batch.total <= 0 or (self.batch.per_device is not None and self.batch.per_device <= 0):
             raise InputError("batch.total and batch.per_device must be positive")
         if self.optim.anneal not in ("linear", "cos"):
             raise InputError(f"optim.anneal must be 'linear' or 'cos' (got {self.optim.anneal!r})")
@@ -227,12 +232,25 @@ class TrainConfig:
                 raise InputError(f"dataset spec {i} must be a mapping with a 'name' (got {spec!r})")
         return self
 
+    def per_device(self, world_size: int) -> int:
+        """Samples per process and micro-step: ``batch.per_device``, or ``batch.total / world_size`` when it is
+        not given (:class:`InputError` when the processes do not divide the total)."""
+        if self.batch.per_device is not None:
+            return int(self.batch.per_device)
+        if self.batch.total % world_size:
+            raise InputError(
+                f"batch.total={self.batch.total} cannot be split over {world_size} process(es); run a number of "
+                f"processes that divides it, or set batch.total or batch.per_device"
+            )
+        return self.batch.total // world_size
+
     def accumulation(self, world_size: int) -> int:
         """Gradient-accumulation steps so that per_device × world_size × accumulation = total."""
-        per_step = self.batch.per_device * world_size
+        per_device = self.per_device(world_size)
+        per_step = per_device * world_size
         if self.batch.total % per_step:
             raise InputError(
-                f"batch.total={self.batch.total} is not a multiple of batch.per_device={self.batch.per_device}"
+                f"batch.total={self.batch.total} is not a multiple of batch.per_device={per_device}"
                 f" × {world_size} process(es); change batch.per_device or batch.total"
             )
         return self.batch.total // per_step
@@ -402,7 +420,7 @@ def _coerce(cfg: TrainConfig) -> None:
             try:
                 if kind in ("float", "float | None") and value is not None:
                     setattr(section, f.name, float(value))
-                elif kind == "int" and value is not None and not isinstance(value, bool):
+                elif kind in ("int", "int | None") and value is not None and not isinstance(value, bool):
                     setattr(section, f.name, int(value))
             except (TypeError, ValueError):
                 raise InputError(f"config key {f.name} must be a number (got {value!r})") from None

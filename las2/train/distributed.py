@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.distributed as dist
+from torch import nn
 
 
 @dataclass
@@ -97,3 +99,47 @@ def gather_objects(obj: object) -> list[object]:
 def barrier() -> None:
     if _active():
         dist.barrier()
+
+
+def _dense(tensor: torch.Tensor) -> bool:
+    """Whether a strided tensor covers one block of memory without gaps or overlaps (in any axis order)."""
+    expected = 1
+    for stride, size in sorted((st, n) for n, st in zip(tensor.shape, tensor.stride(), strict=True) if n != 1):
+        if stride != expected:
+            return False
+        expected *= size
+    return True
+
+
+def _same_layout(grad: torch.Tensor, param: torch.Tensor) -> bool:
+    """Whether ``grad`` addresses its elements as ``param`` does: equal strides on every axis longer than 1
+    (the stride of a length-1 axis never enters an address)."""
+    return all(n == 1 or a == b for n, a, b in zip(param.shape, grad.stride(), param.stride(), strict=True))
+
+
+def match_gradient_strides(model: nn.Module) -> list[Any]:
+    """Give every parameter with a length-1 axis its gradient in the parameter's own strides.
+
+    DistributedDataParallel copies each gradient into a bucket view built with the parameter's strides and
+    compares all strides, those of length-1 axes too. Autograd leaves a length-1 axis's stride free: the
+    gradient of a C×1×1×k weight used through ``transpose(2, 3)`` (the transposed strip convolutions of the
+    cost aggregation), or of any such weight in channels-last memory, comes back with other strides on that
+    axis, the same memory order. Restriding it costs nothing (a view of the same storage), keeps the copy into
+    the bucket a plain one and avoids torch's "Grad strides do not match bucket view strides" warning. A
+    gradient in another memory order is left to autograd, which copies it into the parameter's layout.
+
+    Call it on the module that DDP wraps, after any change of memory format, before building DDP.
+    Returns the hook handles (``handle.remove()`` undoes it).
+    """
+    handles = []
+    for param in model.parameters():
+        if not param.requires_grad or 1 not in param.shape or not _dense(param):
+            continue
+
+        def restride(grad: torch.Tensor, param: torch.Tensor = param) -> torch.Tensor:
+            if grad.stride() == param.stride() or grad.layout != torch.strided or not _same_layout(grad, param):
+                return grad
+            return grad.as_strided(grad.shape, param.stride(), grad.storage_offset())
+
+        handles.append(param.register_hook(restride))
+    return handles

@@ -43,7 +43,6 @@ from las2.deploy.runtime import amp_dtype
 from las2.errors import CheckpointError, InputError
 from las2.train import checkpoint as ckpt_io
 from las2.train import distributed as dist_util
-from las2.train.batches import BatchStream, KeyedDataset
 from las2.train.build import build_model, set_frozen
 from las2.train.config import TrainConfig, dump_config
 from las2.train.ema import ModelEma
@@ -140,6 +139,8 @@ class Trainer:
                 model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
             else:
                 self._note("model.sync_bn is ignored on the CPU (SyncBatchNorm needs CUDA)")
+        if info.distributed:  # the final layout of the parameters is set: DDP (built in _apply_freeze) comes later
+            dist_util.match_gradient_strides(model)
         self.model = model
         self.teacher: Teacher | None = None
         if cfg.stage == 2:
@@ -164,22 +165,11 @@ class Trainer:
         self.amp_dtype = amp_dtype(amp)
         self.scaler = torch.amp.GradScaler("cuda", enabled=amp == "fp16")
         self.accumulation = cfg.accumulation(info.world_size)
-        train_set = self._train_set
-        if train_set is None:
-            from las2.train.dataset_specs import build_train_set
+        from las2.train.dataset_specs import build_loader
 
-            train_set = build_train_set(cfg)
-        from las2.train.dataset_specs import stage_transform
-
-        keyed = KeyedDataset(train_set, stage_transform(cfg), cfg.seed)
-        self.stream = BatchStream(
-            keyed,
-            cfg.batch.per_device,
-            info.rank,
-            info.world_size,
-            cfg.seed,
-            num_workers=cfg.data.num_workers,
-            pin_memory=info.device.type == "cuda",
+        self.per_device = cfg.per_device(info.world_size)
+        self.stream = build_loader(
+            cfg, info.rank, info.world_size, train_set=self._train_set, pin_memory=info.device.type == "cuda"
         )
         self.loss_mode: str | None = None if cfg.loss.type == "auto" else cfg.loss.type
         self._build_val_sets()
@@ -282,7 +272,7 @@ class Trainer:
             set_frozen(self.model, self.cfg.model.freeze, frozen)
         self._frozen = frozen
         self.net: nn.Module = self.model
-        if self.info.distributed:
+        if self.info.distributed:  # after _build's memory-format change, so that DDP's buckets take that layout
             from torch.nn.parallel import DistributedDataParallel
 
             ids = [self.info.device.index] if self.info.device.type == "cuda" else None
@@ -474,18 +464,19 @@ class Trainer:
         if self.monitor.writer is None or self._last_batch is None:
             return
         from las2.eval.visualize import colorize_disparity, colorize_error
+        from las2.outputs import colour_range
 
         batch, out = self._last_batch
         gt = batch["disparity"][0, 0].float().cpu().numpy()
         pred = out.predictions[0][0, 0].detach().float().cpu().numpy()
         mask = self._mask(batch)[0, 0].cpu().numpy()
-        vmax = float(np.percentile(gt[mask], 99)) if mask.any() else None
+        lo, hi = colour_range(gt, mask) if mask.any() else colour_range(pred)  # the ground truth's range
         self.monitor.images(
             step,
             {
                 "train/left": batch["left"][0].permute(1, 2, 0).clamp(0, 255).byte().cpu().numpy(),
-                "train/disparity_pred": colorize_disparity(pred, vmax=vmax),
-                "train/disparity_gt": colorize_disparity(np.where(mask, gt, np.nan), vmax=vmax),
+                "train/disparity_pred": colorize_disparity(pred, lo, hi),
+                "train/disparity_gt": colorize_disparity(np.where(mask, gt, np.nan), lo, hi),
                 "train/error": colorize_error(pred, gt, mask),
             },
         )
@@ -535,7 +526,7 @@ class Trainer:
             params = sum(p.numel() for p in self.model.parameters())
             self.log(
                 f"las2 train: stage {cfg.stage}, {type(self.model).__name__} ({params / 1e6:.2f} M parameters), "
-                f"{info.world_size} process(es) on {info.device}, batch {cfg.batch.total} = {cfg.batch.per_device}"
+                f"{info.world_size} process(es) on {info.device}, batch {cfg.batch.total} = {self.per_device}"
                 f" × {info.world_size} × {self.accumulation} accumulation, steps {start} → {stop} of {cfg.steps}, "
                 + ("fp32" if self.amp == "none" else f"{self.amp} autocast")
             )

@@ -136,6 +136,7 @@ def test_compile_is_refused_where_it_does_not_apply(tmp_path: Path) -> None:
         build_matcher("sgbm", weights=None, compile=True)
 
 
+@pytest.mark.slow
 def test_cli_compile_fallback_is_one_warning_line(no_cxx_compiler, tmp_path: Path, capsys) -> None:
     from PIL import Image
 
@@ -161,6 +162,7 @@ def _working_cxx() -> bool:
     return shutil.which(inductor_config.cpp.cxx[1] or "g++") is not None
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _working_cxx(), reason="no C++ compiler for torch.compile's CPU backend")
 def test_compiled_tiny_model_matches_eager() -> None:
     torch._dynamo.reset()

@@ -92,6 +92,7 @@ def test_export_components_are_swapped_in(model_h, graph_h):
     assert type(model_h.encoding).__name__ == "GridSampleEncoding"  # the original is untouched
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("iters", [1, 3])
 def test_graph_h_matches_model_infer(model_h, graph_h, iters):
     left, right = _pair()
@@ -102,12 +103,14 @@ def test_graph_h_matches_model_infer(model_h, graph_h, iters):
     assert (conf - ref_conf).abs().max().item() <= 1e-5
 
 
+@pytest.mark.slow
 def test_graph_h_reproduces_reference(reference_h):
     model, vectors = reference_h
     disp, _ = _export_copy(model).infer(vectors["left"].float(), vectors["right"].float())
     assert (disp - vectors["test_disp"]).abs().max().item() <= 1e-3
 
 
+@pytest.mark.slow
 def test_h_onnx_graph_has_no_grid_sample_and_matches(model_h, tmp_path):
     pytest.importorskip("onnxruntime")
     onnx = pytest.importorskip("onnx")

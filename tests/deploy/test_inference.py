@@ -75,6 +75,7 @@ def test_bad_correlation_option(model_s):
         optimize_for_inference(model_s, fast_correlation="unfold")
 
 
+@pytest.mark.slow
 def test_optimized_h_reproduces_reference(reference_h):
     model, vectors = reference_h
     fast = optimize_for_inference(model)
@@ -94,7 +95,7 @@ def test_optimized_h_reproduces_reference(reference_h):
 def test_numpy_inputs_are_a_clear_type_error(model_s, variant):
     """docs/deployment.md passed sample_pair's numpy arrays to the model: "'numpy.ndarray' has no attribute 'dim'"."""
     import las2
-    from las2.deploy.sample import sample_pair
+    from las2.inference.sample import sample_pair
 
     left, right = sample_pair(64, 128)
     model = model_s if variant == "s" else las2.create_model("las2-h", weights=None).eval()

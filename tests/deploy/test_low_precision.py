@@ -40,7 +40,7 @@ def shipped_s() -> torch.nn.Module:
 @pytest.fixture(scope="module")
 def real_pair() -> tuple[torch.Tensor, torch.Tensor]:
     pytest.importorskip("skimage")
-    from las2.deploy.sample import sample_pair
+    from las2.inference.sample import sample_pair
 
     left, right = sample_pair(192, 320)
     return torch.from_numpy(left), torch.from_numpy(right)

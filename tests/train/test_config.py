@@ -44,6 +44,21 @@ def test_cpu_presets_load():
     assert load_config(CONFIGS / "cpu-smoke.yaml").model.name == "las2-s"
 
 
+def test_smoke_preset_splits_its_batch_over_1_2_and_4_processes():
+    """Without batch.per_device the total is split over the processes, so torchrun needs no override."""
+    cfg = load_config("las2:cpu-smoke")
+    assert cfg.batch.per_device is None
+    for world, per_device in ((1, 4), (2, 2), (4, 1)):
+        assert cfg.per_device(world) == per_device and cfg.accumulation(world) == 1
+    with pytest.raises(InputError, match=r"batch.total=4 cannot be split over 3 process\(es\)"):
+        cfg.accumulation(3)
+    given = load_config("las2:cpu-smoke", ["batch.per_device=1"])  # a given per_device accumulates
+    assert given.per_device(2) == 1 and given.accumulation(2) == 2
+    assert load_config("las2:cpu-smoke", ["batch.per_device='2'"]).batch.per_device == 2  # YAML strings coerced
+    with pytest.raises(InputError, match="must be positive"):
+        load_config("las2:cpu-smoke", ["batch.per_device=0"])
+
+
 def test_overrides_and_types():
     cfg = load_config(
         CONFIGS / "cpu-tiny-stage1.yaml",

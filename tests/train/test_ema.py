@@ -44,6 +44,7 @@ def _train(out, extra, max_steps=None, resume=None):
         torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 def test_training_keeps_the_average_of_every_step_and_resumes_it(tmp_path):
     decay = 0.6
     _train(tmp_path / "full", [f"ema.decay={decay}"])

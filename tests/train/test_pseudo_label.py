@@ -121,6 +121,7 @@ def test_user_sky_masks(tmp_path):
     assert not masks["sky"][:3].any() and masks["sky"][3:].all() and not masks["final"][:3].any()
 
 
+@pytest.mark.slow
 def test_teacher_from_training_checkpoint(stage1_run, pair_folder):
     teacher = make_teacher(str(stage1_run / "last.pt"))
     sample = build_dataset("folder", pair_folder[0])[0]

@@ -17,6 +17,7 @@ def _drop(curve: dict[int, float], n: int = 5) -> tuple[float, float]:
     return float(np.mean(values[:n])), float(np.mean(values[-n:]))
 
 
+@pytest.mark.slow
 def test_stage1_lowers_the_loss(stage1_run):
     first, last = _drop(losses(stage1_run))
     assert last < 0.5 * first, (first, last)
@@ -28,6 +29,7 @@ def _window_means(curve: list[float], n: int = 10) -> tuple[float, float]:
     return float(np.mean(curve[:n])), float(np.mean(curve[-n:]))
 
 
+@pytest.mark.slow
 def test_stage2_lowers_the_loss(stage1_run, tmp_path, quiet_run):
     weights = stage1_run / "last.safetensors"
     # four samples seen every step, so the curve is not dominated by the variety of the scenes
@@ -52,6 +54,7 @@ def test_stage2_lowers_the_loss(stage1_run, tmp_path, quiet_run):
     assert last < first, (first, last)
 
 
+@pytest.mark.slow
 def test_stage3_with_folder_teacher_lowers_the_loss(stage1_run, pair_folder, tmp_path, quiet_run):
     from las2.data import build_dataset
     from las2.train.pseudo_label import FolderTeacher, generate_pseudo_labels
@@ -81,6 +84,7 @@ def test_stage3_with_folder_teacher_lowers_the_loss(stage1_run, pair_folder, tmp
     assert max(curve.values()) <= 10.0 + 1e-5  # Σ M·min(ℓ, τ) / Σ M never exceeds τ
 
 
+@pytest.mark.slow
 def test_freeze_keeps_modules_fixed_then_trains_them(tmp_path, quiet_run):
     cfg = load_config(
         CONFIGS / "cpu-tiny-stage1.yaml",
@@ -115,6 +119,7 @@ class OtherNet(nn.Module):
         return ([disp], [fl], [fr]) if kd_mode else [disp]
 
 
+@pytest.mark.slow
 def test_trainer_accepts_any_model_following_the_interface(tmp_path, quiet_run):
     cfg = load_config(CONFIGS / "cpu-tiny-stage1.yaml", [*TINY, "steps=6", "checkpoint.every=0", "optim.lr=1e-2"])
     result = quiet_run(Trainer(cfg, tmp_path, model=OtherNet()))
@@ -178,6 +183,7 @@ def test_teacher_modes():
     assert not any(p.requires_grad for p in ema.model.parameters())
 
 
+@pytest.mark.slow
 def test_las2_h_from_m_with_the_base_frozen(tmp_path, quiet_run):
     import las2
     from las2.train.checkpoint import save_weights_atomic
@@ -215,6 +221,7 @@ def test_las2_h_from_m_with_the_base_frozen(tmp_path, quiet_run):
     assert {"disp_init", "disp_iters"} <= rec.keys()
 
 
+@pytest.mark.slow
 def test_bf16_autocast_on_cpu_falls_back_where_not_native_and_fp16_needs_cuda(tmp_path, quiet_run, monkeypatch):
     from las2.deploy import precision
     from las2.errors import InputError

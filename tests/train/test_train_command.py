@@ -21,6 +21,7 @@ def _run(argv):
         torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 def test_cpu_smoke_with_las2_s_saves_and_resumes(tmp_path, capsys):
     out = tmp_path / "smoke"
     common = [CONFIGS / "cpu-smoke.yaml", "log.progress=false", "log.image_every=1", "val.every=2", "val.max_samples=1"]
@@ -28,7 +29,7 @@ def test_cpu_smoke_with_las2_s_saves_and_resumes(tmp_path, capsys):
     names = sorted(p.name for p in out.iterdir())
     assert "last.pt" in names and "last.safetensors" in names and "config.yaml" in names
     ckpt = torch.load(out / "last.pt", weights_only=True)
-    assert ckpt["step"] == 2 and ckpt["data"] == {"epoch": 0, "offset": 4, "world_size": 1}
+    assert ckpt["step"] == 2 and ckpt["data"] == {"epoch": 0, "offset": 8, "world_size": 1}
     assert any(isinstance(v, torch.Tensor) for v in ckpt["rng"][0].values())
     assert _run([*common, "--out", out, "--max-steps", "3", "--resume"]) == 0
     err = capsys.readouterr().err

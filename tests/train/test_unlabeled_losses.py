@@ -96,6 +96,7 @@ def _metrics(path):
     return [json.loads(x) for x in (path / "metrics.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_stage3_switches_log_the_terms_only_when_on(stage1_run, pair_folder, tmp_path, quiet_run):
     from las2.data import build_dataset
     from las2.train.pseudo_label import FolderTeacher, generate_pseudo_labels
