@@ -78,8 +78,8 @@ def calibration_inputs(folders: list[Path], size: tuple[int, int]) -> list[dict[
 
 def _fitted(path: Path, height: int, width: int) -> np.ndarray:
     from las2.data import formats
-    from las2.inference.sample import fit_to_size
     from las2.inference.image_input import to_rgb
+    from las2.inference.sample import fit_to_size
 
     image = fit_to_size(to_rgb(formats.read_image(path)).astype(np.float32), height, width)
     return np.ascontiguousarray(image.transpose(2, 0, 1)[None])  # 1×3×H×W, 0..255

@@ -80,8 +80,8 @@ def run(args: argparse.Namespace) -> int:
         compare_onnx,
         export_onnx,
     )
-    from las2.inference.sample import sample_pair
     from las2.errors import InputError, Las2Error
+    from las2.inference.sample import sample_pair
     from las2.outputs import atomic_write
 
     check_model_options(args)

@@ -10,9 +10,9 @@ pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
 
 from las2.deploy.onnx import FP16_TOLERANCE, compare_onnx, export_onnx  # noqa: E402
-from las2.inference.sample import sample_pair  # noqa: E402
 from las2.errors import InputError  # noqa: E402
 from las2.inference.onnx import OnnxMatcher
+from las2.inference.sample import sample_pair  # noqa: E402
 
 pytestmark = pytest.mark.slow  # ONNX export
 
