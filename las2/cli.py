@@ -84,7 +84,9 @@ def _las2_warnings(default_show: Callable[..., None] | None = None) -> Callable[
 
     las2's own warnings are printed as their text (no file path, no source line). A library's warning (torch,
     PIL, …) is printed as its first line, prefixed by the library, e.g. ``las2: warning: torch: …``, and each
-    such text once per command. ``default_show`` is unused and kept for callers that pass the previous hook.
+    such text once per command; a library's deprecation notices (``DeprecationWarning``, ``FutureWarning``,
+    ``PendingDeprecationWarning``) are about the library's own API, not the user's run, and print nothing.
+    ``default_show`` is unused and kept for callers that pass the previous hook.
     """
     import os
 
@@ -96,6 +98,8 @@ def _las2_warnings(default_show: Callable[..., None] | None = None) -> Callable[
         if path.startswith(package):
             text = _first_line(message)
         else:
+            if issubclass(category, (DeprecationWarning, FutureWarning, PendingDeprecationWarning)):
+                return
             text = f"{_library_of(path)}: {_first_line(message)}"
             if text in shown:
                 return

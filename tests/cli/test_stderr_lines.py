@@ -144,6 +144,8 @@ def test_a_library_warning_is_one_las2_line(capsys) -> None:
     for _ in range(2):
         show(UserWarning("Detected pickle protocol 5.\n  result = unpickler.load()"), UserWarning, path, 1)
     show(UserWarning("x"), UserWarning, "/elsewhere/tool.py", 3)
+    for category in (DeprecationWarning, FutureWarning, PendingDeprecationWarning):  # the library's own API
+        show(category("`torch.jit.script_method` is deprecated"), category, path, 2)
     assert capsys.readouterr().err.splitlines() == [
         "las2: warning: torch: Detected pickle protocol 5.",
         "las2: warning: python: x",
