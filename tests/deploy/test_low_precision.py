@@ -151,7 +151,7 @@ def test_precision_names_are_checked(tmp_path: Path):
         check_precision("int8")
     with pytest.raises(InputError, match="contradict"):
         las2.StereoMatcher("las2-s", weights=None, precision="bf16", amp="fp16")
-    with pytest.raises(ValueError, match="precision"):
+    with pytest.raises(ValueError, match="optimised copy runs in fp32 or bf16"):
         optimize_for_inference(las2.create_model("las2-s"), precision="fp16")
 
 
@@ -169,9 +169,13 @@ def test_bench_says_why_bf16_autocast_is_slow_where_it_is_emulated(monkeypatch, 
     argv += ["--runs", "1", "--warmup", "0", "--no-isolate", "--amp", "bf16"]
     monkeypatch.setattr(precision_module, "cpu_bf16_support", _no_native_bf16)
     assert main(argv) == 0
-    notes = [ln for ln in capsys.readouterr().err.splitlines() if "bf16" in ln]
+    lines = capsys.readouterr().err.splitlines()
+    notes = [ln for ln in lines if "bf16" in ln and "deprecated" not in ln]
     reason = _no_native_bf16()[1]
     assert notes == [f"las2 bench: note: {reason}; --amp bf16 runs without native instructions here"]
+    assert [ln for ln in lines if "deprecated" in ln] == [
+        "las2: warning: --amp bf16 is deprecated (next release drops it); use --precision"
+    ]
     monkeypatch.setattr(precision_module, "cpu_bf16_support", lambda: (True, "native bf16 instructions: amx_bf16"))
     assert main(argv) == 0
     assert not [ln for ln in capsys.readouterr().err.splitlines() if "native instructions" in ln]
