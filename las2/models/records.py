@@ -95,6 +95,22 @@ def tagged_names() -> list[str]:
     return out
 
 
+def tag_weights(record: ModelRecord, tag: str) -> str:
+    """The weights spec ``<record.name>.<tag>`` names: ``"hf:official/<name>"`` (the authors' checkpoint) or
+    ``"default"`` (the file shipped in the package); a tag the record has no weights for is an
+    :class:`~las2.errors.InputError`."""
+    from las2.errors import InputError
+
+    if tag == "official":
+        if not (record.official_file and record.hub_repo):
+            raise InputError(f"the authors released no checkpoint for {record.name}")
+        return f"hf:official/{record.name}"
+    if not record.shipped_file:
+        known = ", ".join(tagged_names())
+        raise InputError(f"no trained weights ship with las2 for {record.name}; tagged names: {known}")
+    return "default"
+
+
 def canonical_name(name: str) -> str:
     """``"LAS2_M"``, ``"las2m"`` and ``"las2-m"`` all mean ``"las2-m"``; registered aliases map to their model."""
     key = name.strip().lower().replace("_", "-")

@@ -55,24 +55,6 @@ def list_models(tags: bool = False) -> list[str]:
     return names
 
 
-def _tag_weights(record: Any, tag: str, weights: Any) -> Any:
-    """The weights of ``<record>.<tag>``: the shipped file, or the authors' checkpoint (downloaded)."""
-    from las2.errors import InputError
-
-    if weights is not None:
-        raise InputError(f"{record.name}.{tag} names its weights; drop the weights argument")
-    if tag == "official":
-        if not (record.official_file and record.hub_repo):
-            raise InputError(f"the authors released no checkpoint for {record.name}")
-        return f"hf:official/{record.name}"
-    from las2.models.pretrained import default_weights
-
-    path = default_weights(record.name)
-    if path is None:
-        raise InputError(f"no trained weights ship with las2 for {record.name}")
-    return path
-
-
 def model_description(name: str) -> str:
     record = get_record(name)
     return record.description if record is not None else ""
@@ -109,7 +91,16 @@ def create_model(
     name, tag = split_tag(name)
     record = get_record(name)
     if record is not None and tag is not None:
-        weights = _tag_weights(record, tag, weights)
+        from las2.errors import InputError
+        from las2.models.pretrained import default_weights
+        from las2.models.records import tag_weights
+
+        if weights is not None:
+            raise InputError(f"{record.name}.{tag} names its weights; drop the weights argument")
+        spec = tag_weights(record, tag)
+        weights = default_weights(record.name) if spec == "default" else spec
+        if weights is None:
+            raise InputError(f"no trained weights ship with las2 for {record.name}")
     if record is None:
         from las2.errors import InputError
 

@@ -29,28 +29,6 @@ class ModelChoice:
     description: str
 
 
-def _tagged_weights(name: str, tag: str, weights: str | Path | None) -> str | Path | None:
-    """The weights spec a ``<name>.<tag>`` model means (``weights`` must be left at ``"default"``)."""
-    from las2.models.records import get_record
-
-    if weights not in ("default", None) or weights is None:
-        raise InputError(f"{name}.{tag} names its weights; drop the weights argument (--weights)")
-    record = get_record(name)
-    if tag == "official":
-        if not (record.official_file and record.hub_repo):
-            raise InputError(f"the authors released no checkpoint for {name}")
-        return f"hf:official/{name}"
-    if not record.shipped_file:
-        raise InputError(f"no trained weights ship with las2 for {name}; tagged names: {_tagged_list()}")
-    return "default"
-
-
-def _tagged_list() -> str:
-    from las2.models.records import tagged_names
-
-    return ", ".join(tagged_names())
-
-
 def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     """Resolve a model name (or None) and a weights argument to one variant and its weights.
 
@@ -78,7 +56,11 @@ def choose_model(model: str | None, weights: str | Path | None) -> ModelChoice:
     if name is not None and name not in list_models():
         raise InputError(f"unknown model {model!r}; choose one of: {', '.join(list_models())}")
     if tag is not None:
-        weights = _tagged_weights(name, tag, weights)
+        from las2.models.records import get_record, tag_weights
+
+        if weights is None or str(weights) != "default":
+            raise InputError(f"{name}.{tag} names its weights; drop the weights argument (--weights)")
+        weights = tag_weights(get_record(name), tag)
     if weights is None or str(weights) == "default":
         return _shipped_or_random(name or default_model(), weights)
     from las2.models.hub import official_variant, resolve_weights

@@ -167,10 +167,10 @@ class Trainer:
         self.accumulation = cfg.accumulation(info.world_size)
         from las2.train.dataset_specs import build_loader
 
-        self.per_device = cfg.per_device(info.world_size)
         self.stream = build_loader(
             cfg, info.rank, info.world_size, train_set=self._train_set, pin_memory=info.device.type == "cuda"
         )
+        self.per_device = self.stream.per_device
         self.loss_mode: str | None = None if cfg.loss.type == "auto" else cfg.loss.type
         self._build_val_sets()
 
