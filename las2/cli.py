@@ -1,6 +1,7 @@
 """The ``las2`` command-line tool: a thin layer over the Python API.
 
-Sub-commands live in :mod:`las2.commands`; each is registered in ``COMMANDS`` below.
+Sub-commands live in :mod:`las2.commands` (``las2 serve`` in :mod:`las2.serve.command`, the server's own
+package); each is registered in ``COMMANDS`` below.
 User errors (:class:`las2.errors.Las2Error`) print one line on stderr and exit with status 2. Every Python
 warning raised while a command runs, las2's own or a library's (torch, PIL, …), is one ``las2: warning: …``
 line on stderr (:func:`_las2_warnings`).
@@ -14,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-# Module names under las2.commands, in the order `las2 --help` lists them.
+# Module names under las2.commands (or in COMMAND_MODULES), in the order `las2 --help` lists them.
 COMMANDS: tuple[str, ...] = (
     "predict",
     "rectify",
@@ -28,6 +29,15 @@ COMMANDS: tuple[str, ...] = (
     "export",
 )
 
+COMMAND_MODULES: dict[str, str] = {"serve": "las2.serve.command"}
+"""Commands whose module lives outside :mod:`las2.commands`: a front end of its own that builds on the
+command modules (the server reuses ``las2 predict``'s option checks), so it sits above them."""
+
+
+def command_module(module_name: str) -> str:
+    """The importable module of a ``COMMANDS`` entry: ``predict`` → ``las2.commands.predict``."""
+    return COMMAND_MODULES.get(module_name, f"las2.commands.{module_name}")
+
 
 def command_name(module_name: str) -> str:
     """The sub-command a module of ``COMMANDS`` defines (its ``NAME``): ``pseudo_label`` → ``pseudo-label``."""
@@ -40,6 +50,7 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
     Each sub-command's module is imported here, so a parser for one command imports only that one.
     """
     from las2 import __version__
+    from las2.commands.common import HelpFormatter
 
     parser = argparse.ArgumentParser(
         prog="las2",
@@ -48,12 +59,12 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
     parser.add_argument("--version", action="version", version=f"las2 {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module_name in COMMANDS if commands is None else commands:
-        module = importlib.import_module(f"las2.commands.{module_name}")
+        module = importlib.import_module(command_module(module_name))
         p = sub.add_parser(
             module.NAME,
             help=module.HELP,
             description=getattr(module, "DESCRIPTION", module.HELP),
-            formatter_class=argparse.RawDescriptionHelpFormatter,
+            formatter_class=HelpFormatter,
         )
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

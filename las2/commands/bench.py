@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from las2.commands.common import MATCHERS
+
 NAME = "bench"
 HELP = "measure inference latency and peak memory of one or more models"
 DESCRIPTION = """\
@@ -28,7 +30,7 @@ MAX_BATCH = 64
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", nargs="+", default=["las2-m"], help="one or more of las2-s/m/l/h, sgbm")
+    parser.add_argument("--model", nargs="+", default=["las2-m"], help=f"one or more of {MATCHERS}")
     parser.add_argument("--size", default="384x1248", help="HEIGHTxWIDTH, multiples of 32 (e.g. 480x640)")
     parser.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (cuda when available)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch / OpenCV")

@@ -16,6 +16,39 @@ MAX_THREADS = 1024
 MAX_ITERS = 64
 MAX_DISPARITY = 1024.0  # px: eval's scoring threshold and SGBM search range
 
+MODELS = "{models}"
+"""Placeholder in an option's help for the registered networks' names (:func:`model_names`)."""
+MATCHERS = "{matchers}"
+"""Placeholder for the networks' names and the classical matchers' (``sgbm``)."""
+
+
+def model_names(classical: bool = False) -> list[str]:
+    """The registered networks (:func:`las2.models.registry.list_models`; feed-forward by size, then iterative),
+    and with ``classical`` the classical matchers (:data:`las2.inference.classical.CLASSICAL`)."""
+    from las2.inference.classical import CLASSICAL
+    from las2.models.records import all_records
+
+    records = sorted(all_records(), key=lambda r: (r.iterative, r.agg_blocks or 0, r.name))
+    return [r.name for r in records] + (list(CLASSICAL) if classical else [])
+
+
+def names_text(names: list[str], last: str = "or") -> str:
+    """``["a", "b", "c"]`` → ``"a, b or c"``."""
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} {last} {names[-1]}"
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """The commands' help formatter: fills :data:`MODELS` and :data:`MATCHERS` in option help from the model
+    registry when the help is printed, so that parsing a command line imports no model code (nor torch)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = super()._get_help_string(action)
+        if text and (MODELS in text or MATCHERS in text):
+            text = text.replace(MODELS, names_text(model_names())).replace(
+                MATCHERS, names_text(model_names(classical=True))
+            )
+        return text
+
 
 def check_number(
     value: float | None,
@@ -144,8 +177,8 @@ def add_model_arguments(parser: argparse.ArgumentParser, default_model: str | No
     parser.add_argument(
         "--model",
         default=default_model,
-        help="las2-s, las2-m, las2-l, las2-h or sgbm (default: the checkpoint's variant with --weights, else "
-        "the model whose trained weights ship with las2)",
+        help=f"{MATCHERS} (default: the checkpoint's variant with --weights, else the model whose trained weights "
+        "ship with las2)",
     )
     parser.add_argument(
         "--weights",

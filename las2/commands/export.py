@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from las2.commands.common import MODELS, model_names, names_text
+
 NAME = "export"
 HELP = "export a model to ONNX (checked with onnxruntime against PyTorch)"
 DESCRIPTION = """\
@@ -30,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model",
         default=None,
-        help="las2-s, las2-m, las2-l or las2-h (default: the --weights checkpoint's variant, else the shipped model)",
+        help=f"{MODELS} (default: the --weights checkpoint's variant, else the shipped model)",
     )
     parser.add_argument(
         "--weights",
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from las2.inference.classical import is_classical
 
     if is_classical(args.model):
-        raise InputError(f"las2 export supports las2-s, las2-m, las2-l and las2-h, not {args.model}")
+        raise InputError(f"las2 export supports {names_text(model_names(), 'and')}, not {args.model}")
     if args.output.suffix.lower() != ".onnx":
         raise InputError(f"the output file must end in .onnx, got {args.output}")
     prepare_output_file(args.output)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from las2.commands.common import MATCHERS
+
 EDGE_MASK_CHOICES = ("image", "disparity", "none")  # las2.train.pseudo_label.EDGE_MASKS, without its numpy import
 
 NAME = "pseudo-label"
@@ -31,7 +33,7 @@ program, e.g. FoundationStereo (--teacher DIR with DIR/<name>/disp0.pfm|npy|png,
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("root", type=Path, help="folder of pairs (read with the --dataset reader)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--teacher", required=True, help="las2-s/m/l/h, sgbm, a las2 train checkpoint or a folder")
+    parser.add_argument("--teacher", required=True, help=f"{MATCHERS}, a las2 train checkpoint or a folder")
     parser.add_argument("--weights", default=None, help="teacher weights for a model name")
     parser.add_argument("--dataset", default="folder", help="dataset reader for ROOT (default: folder)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, auto")

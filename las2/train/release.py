@@ -103,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", type=Path)
     parser.add_argument("destination", type=Path)
-    parser.add_argument("--model", required=True, help="las2-s, las2-m, las2-l or las2-h")
+    from las2.models.registry import list_models
+
+    parser.add_argument("--model", required=True, help=f"the model the checkpoint holds: {', '.join(list_models())}")
     parser.add_argument("--dtype", default="float16", choices=sorted(DTYPES))
     parser.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE", help="metadata (repeatable)")
     parser.add_argument(

@@ -209,3 +209,21 @@ def test_demo_runs_offline(tmp_path: Path, capsys) -> None:
     if default_weights("las2-s") is not None:  # the shipped weights, not random ones, and they work
         assert "shipped default weights" in out and "untrained" not in out
         assert epe < 2.2
+
+
+def test_help_lists_the_registered_models(monkeypatch, capsys) -> None:
+    """The model options' help is filled from the registry when printed: a model registered later is listed."""
+    import dataclasses
+
+    import las2.models.records as records
+    from las2.cli import build_parser
+
+    monkeypatch.setattr(records, "_RECORDS", dict(records._RECORDS))
+    base = records.get_record("las2-m")
+    records.register(dataclasses.replace(base, name="las2-x", aliases=(), shipped_file=None))
+    for command in ("predict", "export", "bench", "pseudo-label"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "las2-x" in text and "las2-s" in text and "las2-h" in text, command
+        assert ("sgbm" in text) == (command != "export"), command

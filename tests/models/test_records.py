@@ -88,10 +88,11 @@ def _reaches(edges: dict[str, set[str]], start: str, goal: str) -> bool:
 
 
 def test_no_import_circle_among_models_and_no_low_module_imports_up():
-    """The layers, bottom up: models → deploy → inference → data → rig / eval → outputs, train → commands, serve,
-    cli. No module imports one of a layer above its own, and the lower layers hold no import circle."""
+    """The layers, bottom up: models → deploy → inference → data → rig / eval → outputs, train → commands → serve
+    (a front end over ``las2 predict``'s options) → cli. No module imports one of a layer above its own, and the
+    lower layers hold no import circle."""
     edges = _import_edges()
-    order = ["models", "deploy", "inference", "data", "rig|eval", "outputs|train", "commands|serve|cli"]
+    order = ["models", "deploy", "inference", "data", "rig|eval", "outputs|train", "commands", "serve", "cli"]
     rank = {part: i for i, layer in enumerate(order) for part in layer.split("|")}
 
     def layer(module: str) -> int | None:

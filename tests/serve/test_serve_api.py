@@ -279,7 +279,7 @@ def test_serve_binds_to_localhost_unless_told_and_says_so(monkeypatch, capsys, m
     import uvicorn
 
     import las2.commands.common as common
-    from las2.commands import serve
+    from las2.serve import command as serve
 
     calls = []
     monkeypatch.setattr(common, "build_matcher", lambda args: matcher)
