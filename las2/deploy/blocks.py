@@ -35,6 +35,7 @@ from torch import Tensor, nn
 from las2.deploy.fuse import fold_conv_bn
 from las2.deploy.precision import onednn_bf16_available
 from las2.models.las2 import ImageNormalizer
+from las2.models.parts import register_part
 
 
 def as_rows(x: Tensor) -> Tensor:
@@ -168,6 +169,7 @@ class Workspace:
         return Workspace()  # buffers are scratch: a copy starts empty
 
 
+@register_part("fasternet_block", "gemm")
 class GemmFasterNetBlock(nn.Module):
     """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1), computed as two GEMMs on the pixel matrix.
 
@@ -227,6 +229,7 @@ class GemmFasterNetBlock(nn.Module):
         return from_rows(out, b, h, w)
 
 
+@register_part("fasternet_block", "onednn")
 class OneDNNFasterNetBlock(nn.Module):
     """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1) as two oneDNN inner products with fused epilogues.
 
@@ -275,6 +278,7 @@ class OneDNNFasterNetBlock(nn.Module):
         return torch.ops.mkldnn._linear_pointwise.binary(hidden, rows, self.w2, None, "add")
 
 
+@register_part("strip_attention", "onednn")
 class OneDNNStripAttention(nn.Module):
     """``las2.models.aggregation.StripAttention`` with its sums and its gate inside oneDNN primitives.
 

@@ -28,8 +28,8 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
   replicate-padded ones an explicit pad + convolution (:class:`las2.deploy.blocks.ReplicatePadConv`);
 - ``channels_last``: weights and activations in ``torch.channels_last`` memory format;
 - ``fast_correlation`` / ``fast_upsample`` (S/M/L components): the cost volume
-  (:class:`las2.models.cost_volume.Correlation`) and the final softmax + context upsampling
-  (:class:`las2.models.upsampling.ContextUpsampler`) use their fast variants;
+  (:class:`las2.models.cost_volume.Correlation`) and the final softmax + context upsampling (the
+  ``"upsample"`` slot of :mod:`las2.models.upsampling`) use their fast variants;
 - ``batch_views`` (S/M/L only, off by default): one feature-net pass on both views as a batch;
 - ``graph_ops`` (off by default, on for ONNX export): loop-free regression, softmaxes and upsampling components;
 - ``fast_h`` (H only, with ``channels_last``): H's CPU-inference components
@@ -50,6 +50,7 @@ from __future__ import annotations
 import copy
 import warnings
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 from typing import Any
 
 import torch
@@ -61,10 +62,7 @@ from las2.deploy.blocks import (
     ConvTransposeAct,
     FastInstanceNorm,
     GemmConv1x1,
-    GemmFasterNetBlock,
-    OneDNNFasterNetBlock,
     OneDNNImageNormalizer,
-    OneDNNStripAttention,
     ReplicatePadConv,
     Workspace,
     is_pointwise,
@@ -74,6 +72,7 @@ from las2.deploy.blocks import (
 from las2.deploy.fuse import count_batchnorms, fold_batchnorm
 from las2.errors import InputError
 from las2.models.las2 import ImageNormalizer
+from las2.models.parts import build_part
 
 
 @dataclass(frozen=True)
@@ -116,6 +115,18 @@ def _replace_modules(model: nn.Module, predicate: Any, build: Any) -> int:
                 parent._modules[name] = build(child)
                 count += 1
     return count
+
+
+def block_parts(options: InferenceOptions) -> dict[str, str]:
+    """The implementations :func:`optimize_for_inference` fills the ``"fasternet_block"`` and
+    ``"strip_attention"`` part slots (:mod:`las2.models.parts`) with, for ``options``: ``onednn`` forms with
+    ``onednn_fusion`` in bf16 where oneDNN runs them, ``gemm`` blocks with ``gemm_blocks``, else ``reference``."""
+    onednn = _uses_onednn_fusion(options)
+    if not options.gemm_blocks:
+        block = "reference"
+    else:
+        block = "onednn" if onednn else "gemm"
+    return {"fasternet_block": block, "strip_attention": "onednn" if onednn else "reference"}
 
 
 def _is_fasternet_block(module: nn.Module) -> bool:
@@ -207,12 +218,11 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
     counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
     counts["onednn_blocks"] = 0
-    if options.gemm_blocks and _uses_onednn_fusion(options):
-        counts["onednn_blocks"] = _replace_modules(model, _is_fasternet_block, OneDNNFasterNetBlock)
-    elif options.gemm_blocks:
-        workspace = Workspace() if options.reuse_buffers else None
-        counts["gemm_blocks"] = _replace_modules(
-            model, _is_fasternet_block, lambda block: GemmFasterNetBlock(block, workspace)
+    block = block_parts(options)["fasternet_block"]
+    if block != "reference":
+        arguments = {"workspace": Workspace() if options.reuse_buffers else None} if block == "gemm" else {}
+        counts[f"{block}_blocks"] = _replace_modules(
+            model, _is_fasternet_block, lambda module: build_part("fasternet_block", block, module, **arguments)
         )
     if options.fold_bn:
         counts["folded_bn"] = fold_batchnorm(model)
@@ -382,7 +392,9 @@ def optimize_for_inference(
     if _uses_onednn_fusion(options):
         counts["conv_activations"] = fuse_conv_activations(work)
         counts["transposed_convs"] = fuse_transposed_convs(work)
-        counts["strip_attentions"] = _replace_modules(work, _is_strip_attention, OneDNNStripAttention)
+        counts["strip_attentions"] = _replace_modules(
+            work, _is_strip_attention, partial(build_part, "strip_attention", block_parts(options)["strip_attention"])
+        )
         counts["packed_convs"] = pack_convolutions(work)  # after the blocks and attentions that hold convolutions
         if onednn_normalize_available():  # after the components, which set the normaliser's output form
             counts["onednn_normalizers"] = _replace_modules(

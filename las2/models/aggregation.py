@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from las2.models.layers import FasterNetResidual
+from las2.models.parts import register_part
 
 STRIP_MODES = ("direct", "transposed")
 
@@ -74,6 +75,11 @@ class StripAttention(nn.Module):
         if gate.requires_grad or cost.requires_grad or not _keeps_dtype(gate, cost):
             return gate * cost
         return gate.mul_(cost)  # nothing to differentiate: the gate map becomes the output
+
+
+# the "strip_attention" slot: a trained attention → a module computing the same function (the reference keeps the
+# attention itself; the oneDNN form registers from las2.deploy.blocks)
+register_part("strip_attention", "reference")(lambda attention: attention)
 
 
 def _stack(count: int, channels: int, mlp_ratio: float) -> nn.Sequential:

@@ -4,8 +4,8 @@ The reference volumes are built from D shifted products (one slice per disparity
 never materialising a B×C×h×w×D tensor, which keeps them cheap on the CPU and exportable to ONNX.
 
 :class:`Correlation` is the component :class:`las2.models.las2.LAS2` calls for its cost volume. Its ``method``
-picks one of four implementations of the same volume (equal up to float summation order, checked in
-``tests/models/test_cost_volume.py``):
+names one of four implementations of the same volume, registered in the part slot ``"correlation"``
+(:mod:`las2.models.parts`; equal up to float summation order, checked in ``tests/models/test_cost_volume.py``):
 
 - ``"reference"``: :func:`correlation_volume` (the model's own; differentiable, fused backward in training);
 - ``"band"``: :func:`correlation_band`, per-row GEMMs and one strided read of the D-wide band (fastest on CPU);
@@ -15,11 +15,14 @@ picks one of four implementations of the same volume (equal up to float summatio
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-CORRELATION_METHODS = ("reference", "band", "inplace", "gather")
+from las2.models.parts import build_part, part_names, register_part
 
 
 def _shifted_products(left: Tensor, right: Tensor, num_disp: int, reduce) -> list[Tensor]:
@@ -234,6 +237,20 @@ def correlation_gather(left: Tensor, right: Tensor, num_disp: int = 48) -> Tenso
     return band.reshape(b, h, w, d).permute(0, 3, 1, 2)
 
 
+@register_part("correlation", "reference")
+def _reference_volume(backward: str = "fused") -> Callable[[Tensor, Tensor, int], Tensor]:
+    return partial(correlation_volume, backward=backward)
+
+
+# the inference-only volumes have no backward to choose
+register_part("correlation", "band")(lambda backward="fused": correlation_band)
+register_part("correlation", "inplace")(lambda backward="fused": correlation_inplace)
+register_part("correlation", "gather")(lambda backward="fused": correlation_gather)
+
+CORRELATION_METHODS = part_names("correlation")
+"""The implementations of the ``"correlation"`` slot: ``reference``, ``band``, ``inplace``, ``gather``."""
+
+
 class Correlation(nn.Module):
     """The cost-volume component of LAS2-S/M/L: ``forward(left, right, num_disp)`` → B×D×h×w volume.
 
@@ -241,7 +258,7 @@ class Correlation(nn.Module):
     (see the module docstring). It has no parameters, so swapping it leaves the state dict unchanged.
 
     Args:
-        method: ``"reference"``, ``"band"``, ``"inplace"`` or ``"gather"``.
+        method: a name of the ``"correlation"`` part slot (:data:`CORRELATION_METHODS`).
         backward: how ``"reference"`` is differentiated in training: ``"fused"`` (hand-written backward) or
             ``"autograd"``; the other methods are for inference.
         channels_last: return the volume in ``torch.channels_last`` memory (what a channels-last aggregation
@@ -253,19 +270,21 @@ class Correlation(nn.Module):
         if method not in CORRELATION_METHODS:
             raise ValueError(f"correlation method must be one of {CORRELATION_METHODS}, got {method!r}")
         self.method = method
-        self.backward = backward
         self.channels_last = channels_last
+        self.backward = backward
+
+    @property
+    def backward(self) -> str:
+        return self._backward
+
+    @backward.setter
+    def backward(self, value: str) -> None:
+        self._backward = value
+        self._volume = build_part("correlation", self.method, backward=value)
 
     def forward(self, left: Tensor, right: Tensor, num_disp: int) -> Tensor:
         """Args: ``left``, ``right`` B×C×h×w features at 1/4 resolution; ``num_disp`` D. Returns B×D×h×w."""
-        if self.method == "band":
-            volume = correlation_band(left, right, num_disp)
-        elif self.method == "inplace":
-            volume = correlation_inplace(left, right, num_disp)
-        elif self.method == "gather":
-            volume = correlation_gather(left, right, num_disp)
-        else:
-            volume = correlation_volume(left, right, num_disp, self.backward)
+        volume = self._volume(left, right, num_disp)
         if self.channels_last:
             return volume.contiguous(memory_format=torch.channels_last)
         return volume.contiguous()

@@ -4,9 +4,10 @@ Pipeline (see ARCHITECTURE.md): normalize → FeatureNet on each view → correl
 → CostAggregation → soft-argmax at 1/4 → context upsampling ×4 with weights from the left image.
 
 There is one forward. The parameter-free steps are swappable components, attributes set in ``__init__`` to
-the reference implementations, RAFT-Stereo / timm style: ``normalize`` (:class:`ImageNormalizer`),
-``correlation`` (:class:`las2.models.cost_volume.Correlation`), ``regression``
-(:class:`las2.models.upsampling.SoftArgmax`), ``upsample`` (:class:`las2.models.upsampling.ContextUpsampler`)
+the reference implementations, RAFT-Stereo / timm style: ``normalize`` (:class:`ImageNormalizer`), and the
+parts filled by name from the slots of :mod:`las2.models.parts` — ``correlation``
+(:class:`las2.models.cost_volume.Correlation` of a ``"correlation"`` method), ``regression`` and ``upsample``
+(the ``"regression"`` and ``"upsample"`` slots of :mod:`las2.models.upsampling`), their names in ``parts`` —
 and the flags ``batch_views`` and ``renormalize_left``. :meth:`LAS2.use_inference_components` swaps in the
 fast, exportable or low-precision variants (called by :func:`las2.deploy.inference.optimize_for_inference` and
 so by the ONNX export); none has parameters, so the state dict is the same whichever is in use.
@@ -26,8 +27,9 @@ from las2.models.aggregation import CostAggregation, use_training_strips
 from las2.models.confidence import quarter_confidence, upsample_confidence
 from las2.models.cost_volume import CORRELATION_METHODS, Correlation
 from las2.models.neck import FeatureNet
+from las2.models.parts import build_part
 from las2.models.records import ModelRecord, register
-from las2.models.upsampling import ContextUpsampler, SoftArgmax, build_context_head
+from las2.models.upsampling import build_context_head
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -131,6 +133,10 @@ class _Pass(NamedTuple):
     features_right: list[Tensor] | None
 
 
+REFERENCE_PARTS = {"correlation": "reference", "regression": "reference", "upsample": "reference"}
+"""The implementations LAS2-S/M/L are built with: the authors' computation."""
+
+
 class LAS2(nn.Module):
     """A feed-forward LAS2 model (S, M or L).
 
@@ -155,9 +161,9 @@ class LAS2(nn.Module):
         self.fnet = FeatureNet()
         self.cost_agg = CostAggregation(config.blocks, config.mlp_ratio, in_channels=self.num_disp)
         self.refine_1, self.stem_2, self.refine_2, self.refine_3 = build_context_head()
-        self.correlation = Correlation()
-        self.regression = SoftArgmax()
-        self.upsample = ContextUpsampler()
+        self.parts: dict[str, str] = {}
+        """The implementation name of each part slot in use (``correlation``, ``regression``, ``upsample``)."""
+        self.use_parts(REFERENCE_PARTS)
         self.batch_views = False  # run the feature net once on both views stacked as a batch of 2B
         # normalise the left view again for the context head instead of keeping its normalised image through the
         # encoder and the aggregation (a full-resolution 3-channel map less in memory, for one more cheap pass)
@@ -206,14 +212,26 @@ class LAS2(nn.Module):
         self.normalize.fused = not options.graph_ops
         self.normalize.output_dtype = torch.bfloat16 if bf16 else None
         self.normalize.channels_last = channels_last
-        self.correlation = Correlation(method, self.correlation.backward, channels_last)
-        self.regression = SoftArgmax("graph" if options.graph_ops else "float32")
-        if options.graph_ops:
-            self.upsample = ContextUpsampler("graph")
-        else:
-            self.upsample = ContextUpsampler("banded" if options.fast_upsample else "reference")
+        self.use_parts(
+            {
+                "correlation": method,
+                "regression": "graph" if options.graph_ops else "pixel_row",
+                "upsample": "graph" if options.graph_ops else ("banded" if options.fast_upsample else "reference"),
+            },
+            channels_last=channels_last,
+        )
         self.batch_views = bool(options.batch_views)
         self.renormalize_left = not bf16
+
+    def use_parts(self, names: dict[str, str], channels_last: bool = False) -> None:
+        """Fill the part slots by name: ``names`` maps ``correlation``, ``regression`` and ``upsample`` to
+        registered implementations (:func:`las2.models.parts.part_names`); ``channels_last``: the correlation's
+        output layout. The training backward of the correlation is kept."""
+        backward = self.correlation.backward if "correlation" in self.parts else "fused"
+        self.correlation = Correlation(names["correlation"], backward, channels_last)
+        self.regression = build_part("regression", names["regression"])
+        self.upsample = build_part("upsample", names["upsample"])
+        self.parts = {slot: names[slot] for slot in ("correlation", "regression", "upsample")}
 
     def _features(self, left_n: Tensor, right: Tensor, keep_right: bool) -> tuple[list[Tensor], list[Tensor]]:
         """Feature lists of the normalised left image and of ``right`` (normalised here); without

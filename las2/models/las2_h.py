@@ -32,12 +32,8 @@ from las2.models.parts import build_part, register_part
 from las2.models.records import ModelRecord, register
 from las2.models.update import ChannelAttention, ContextNet, MergedGateUpdateBlock, SpatialAttention, UpdateBlock
 from las2.models.upsampling import (
-    context_upsample,
     disparity_regression,
-    graph_context_upsample,
-    graph_disparity_regression,
-    pixel_row_disparity_regression,
-    softmax_context_upsample,
+    softmax_upsample,
 )
 
 
@@ -101,35 +97,23 @@ def build_stem() -> nn.Sequential:
     )
 
 
-def softmax_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
-    """LAS2-H's final upsampling (reference component): softmax of the 9 logits B×9×H×W, float32, then
-    :func:`las2.models.upsampling.context_upsample` of ``disparity`` (B×1×h×w, already in pixels) → B×1×H×W."""
-    return context_upsample(disparity, torch.softmax(logits, dim=1).float())
-
-
 register_part("h_lookup_encoding", "reference")(GridSampleEncoding)
 register_part("h_lookup_encoding", "gather")(GatherEncoding)
 register_part("h_lookup_encoding", "pixel_row")(PixelRowEncoding)
-register_part("h_regression", "reference")(lambda: disparity_regression)
-register_part("h_regression", "graph")(lambda: graph_disparity_regression)
-register_part("h_regression", "pixel_row")(lambda: pixel_row_disparity_regression)
-register_part("h_upsample", "reference")(lambda: softmax_upsample)
-register_part("h_upsample", "graph")(lambda: graph_context_upsample)
-register_part("h_upsample", "banded")(lambda: softmax_context_upsample)
 register_part("h_update_block", "reference")(lambda block: block)
 register_part("h_update_block", "merged_gates")(MergedGateUpdateBlock)
 
 H_CPU_INFERENCE_PARTS = {
     "h_lookup_encoding": "pixel_row",
-    "h_regression": "pixel_row",
-    "h_upsample": "banded",
+    "regression": "pixel_row",
+    "upsample": "banded",
     "h_update_block": "fused",  # registered by las2.deploy.h_fast
 }
 """LAS2-H's parts for CPU inference (``fast_h`` with ``channels_last``)."""
 H_EXPORT_PARTS = {
     "h_lookup_encoding": "gather",
-    "h_regression": "graph",
-    "h_upsample": "graph",
+    "regression": "graph",
+    "upsample": "graph",
     "h_update_block": "merged_gates",
 }
 """LAS2-H's parts for export (``graph_ops``): GatherElements instead of GridSample, explicit softmax, no loops."""
@@ -234,8 +218,8 @@ class LAS2H(nn.Module):
         else:
             return
         self.encoding = build_part("h_lookup_encoding", names["h_lookup_encoding"])
-        self.regression = build_part("h_regression", names["h_regression"])
-        self.upsample = build_part("h_upsample", names["h_upsample"])
+        self.regression = build_part("regression", names["regression"])
+        self.upsample = build_part("upsample", names["upsample"])
         self.update_block = build_part("h_update_block", names["h_update_block"], self.update_block)
 
     def _to_compute(self, image: Tensor) -> Tensor:

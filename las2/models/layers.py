@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from las2.models.parts import register_part
+
 
 class ConvNormAct(nn.Module):
     """A convolution followed by optional norm and activation, stored as ``self.block`` (nn.Sequential).
@@ -72,6 +74,11 @@ class FasterNetBlock(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return x + self.mlp(self.spatial_mixing(x))
+
+
+# the "fasternet_block" slot: a trained block → a module computing the same function (the reference keeps the
+# block itself; the GEMM and oneDNN forms register from las2.deploy.blocks)
+register_part("fasternet_block", "reference")(lambda block, **_: block)
 
 
 class FasterNetResidual(nn.Module):

@@ -1,10 +1,12 @@
 """Part slots filled by name: one table of the implementations of each interchangeable part of a network.
 
-A slot (``"h_update_block"``, ``"h_lookup_encoding"``, ``"h_regression"``, ``"h_upsample"``) maps implementation
-names to factories. The reference implementations and the export forms register here, in ``models/``; the
-CPU-inference forms register from :mod:`las2.deploy` when it is imported, so ``models/`` imports nothing of
-``deploy/``. A network picks each part by name (:func:`build_part`) from the options it is given, as one forward
-serves every variant.
+A slot maps implementation names to factories: ``"correlation"`` (:mod:`las2.models.cost_volume`),
+``"regression"`` and ``"upsample"`` (:mod:`las2.models.upsampling`; LAS2-S/M/L and LAS2-H share them),
+``"fasternet_block"`` (:mod:`las2.models.layers`), ``"strip_attention"`` (:mod:`las2.models.aggregation`),
+``"h_lookup_encoding"`` and ``"h_update_block"`` (:mod:`las2.models.las2_h`). The reference implementations
+and the export forms register in ``models/``; the CPU-inference forms register from :mod:`las2.deploy` when it
+is imported, so ``models/`` imports nothing of ``deploy/``. A network picks each part by name
+(:func:`build_part`) from the options it is given, as one forward serves every variant.
 
 >>> build_part("h_update_block", "merged_gates", update_block)   # a module built from the reference block
 """

@@ -1,15 +1,15 @@
 """Disparity regression at 1/4 resolution and learned 3×3 context upsampling to full resolution.
 
-Beside the reference functions (:func:`disparity_regression`, :func:`context_upsample`) sit their variants and
-the two swappable components of :class:`las2.models.las2.LAS2` that choose between them:
+Beside the reference functions (:func:`disparity_regression`, :func:`context_upsample`) sit their variants,
+registered as two part slots (:mod:`las2.models.parts`) that LAS2-S/M/L and LAS2-H fill by name:
 
-- :class:`SoftArgmax` (``mode``): ``"reference"`` :func:`disparity_regression`; ``"float32"``
-  :func:`pixel_row_disparity_regression` (float32 over pixel rows: for bf16 / channels-last networks);
-  ``"graph"`` :func:`graph_disparity_regression`
-  (explicit channel softmax, integer ``arange``: the ONNX export's).
-- :class:`ContextUpsampler` (``mode``): ``"reference"`` softmax over the 9 logits then :func:`context_upsample`;
-  ``"banded"`` :func:`softmax_context_upsample` (in bands of rows: less memory, faster on CPU); ``"graph"``
-  :func:`graph_context_upsample` (loop-free, explicit softmax: the ONNX export's).
+- ``"regression"`` (B×D×h×w logits → disparity B×1×h×w in quarter-resolution pixels, probabilities B×D×h×w):
+  ``"reference"`` :func:`disparity_regression`; ``"pixel_row"`` :func:`pixel_row_disparity_regression`
+  (float32 over pixel rows: for bf16 / channels-last networks); ``"graph"`` :func:`graph_float32_regression`
+  (explicit channel softmax, integer ``arange``, in float32: the ONNX export's).
+- ``"upsample"`` ((disparity B×1×h×w in output units, logits B×9×H×W) → float32 B×1×H×W): ``"reference"``
+  :func:`softmax_upsample`; ``"banded"`` :func:`softmax_context_upsample` (in bands of rows: less memory,
+  faster on CPU); ``"graph"`` :func:`graph_context_upsample` (loop-free, explicit softmax: the ONNX export's).
 
 All variants give the reference values up to float rounding (``tests/models/test_cost_volume.py``).
 """
@@ -22,6 +22,7 @@ from torch import Tensor, nn
 
 from las2.models.layers import ConvNormAct, instance_norm
 from las2.models.neck import FPNLayer
+from las2.models.parts import register_part
 
 
 def disparity_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
@@ -150,51 +151,23 @@ def graph_context_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
     return out.reshape(b, 1, big_h, big_w)
 
 
-class SoftArgmax(nn.Module):
-    """Regression component: B×D×h×w logits → (disparity B×1×h×w in quarter-resolution pixels, probabilities
-    B×D×h×w). ``mode``: ``"reference"``, ``"float32"`` or ``"graph"`` (module docstring). No parameters."""
-
-    MODES = ("reference", "float32", "graph")
-
-    def __init__(self, mode: str = "reference") -> None:
-        super().__init__()
-        if mode not in self.MODES:
-            raise ValueError(f"regression mode must be one of {self.MODES}, got {mode!r}")
-        self.mode = mode
-
-    def forward(self, logits: Tensor) -> tuple[Tensor, Tensor]:
-        if self.mode == "graph":
-            return graph_disparity_regression(logits.float())
-        if self.mode == "float32":
-            return pixel_row_disparity_regression(logits)
-        return disparity_regression(logits)
-
-    def extra_repr(self) -> str:
-        return f"mode={self.mode!r}"
+def graph_float32_regression(logits: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`graph_disparity_regression` of the logits in float32 (a float16 graph's are cast first)."""
+    return graph_disparity_regression(logits.float())
 
 
-class ContextUpsampler(nn.Module):
-    """Upsampling component: (disparity B×1×h×w in output units, pre-softmax logits B×9×(s·h)×(s·w)) →
-    float32 B×1×(s·h)×(s·w). ``mode``: ``"reference"``, ``"banded"`` or ``"graph"`` (module docstring). No
-    parameters."""
+def softmax_upsample(disparity: Tensor, logits: Tensor) -> Tensor:
+    """The reference final upsampling: softmax of the 9 logits B×9×H×W, in float32, then :func:`context_upsample`
+    of ``disparity`` (B×1×h×w, in output units) → B×1×H×W."""
+    return context_upsample(disparity, torch.softmax(logits, dim=1).float())
 
-    MODES = ("reference", "banded", "graph")
 
-    def __init__(self, mode: str = "reference") -> None:
-        super().__init__()
-        if mode not in self.MODES:
-            raise ValueError(f"upsampling mode must be one of {self.MODES}, got {mode!r}")
-        self.mode = mode
-
-    def forward(self, disparity: Tensor, logits: Tensor) -> Tensor:
-        if self.mode == "graph":
-            return graph_context_upsample(disparity, logits)
-        if self.mode == "banded":
-            return softmax_context_upsample(disparity, logits)
-        return context_upsample(disparity, torch.softmax(logits, dim=1).float())
-
-    def extra_repr(self) -> str:
-        return f"mode={self.mode!r}"
+register_part("regression", "reference")(lambda: disparity_regression)
+register_part("regression", "pixel_row")(lambda: pixel_row_disparity_regression)
+register_part("regression", "graph")(lambda: graph_float32_regression)
+register_part("upsample", "reference")(lambda: softmax_upsample)
+register_part("upsample", "banded")(lambda: softmax_context_upsample)
+register_part("upsample", "graph")(lambda: graph_context_upsample)
 
 
 def build_context_head() -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:

@@ -5,7 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from las2.deploy.inference import InferenceOptions, optimize_for_inference
+from las2.deploy.blocks import GemmFasterNetBlock
+from las2.deploy.inference import InferenceOptions, block_parts, optimize_for_inference
+from las2.models.aggregation import StripAttention
+from las2.models.layers import FasterNetBlock
+from las2.models.parts import part_names
 
 
 @pytest.mark.parametrize(
@@ -113,7 +117,8 @@ def test_optimized_model_runs_the_models_own_forward(model_s):
     """One forward: the inference copy calls the wrapped LAS2's forward, with the fast components swapped in."""
     fast = optimize_for_inference(model_s)
     net = fast.model
-    assert (net.correlation.method, net.regression.mode, net.upsample.mode) == ("band", "float32", "banded")
+    assert net.parts == {"correlation": "band", "regression": "pixel_row", "upsample": "banded"}
+    assert net.correlation.method == "band"
     assert net.normalize.fused and net.correlation.channels_last
     calls = []
     net.register_forward_hook(lambda module, args, output: calls.append(output.shape))
@@ -124,6 +129,24 @@ def test_optimized_model_runs_the_models_own_forward(model_s):
     assert not hasattr(fast, "_feed_forward")
     with pytest.raises(ValueError, match="iters applies to iterative models only"):
         fast.infer(left, right, iters=2)
+
+
+def test_block_slots_are_filled_by_name_from_the_options(model_s):
+    """The FasterNet blocks and strip attentions are part slots: the options name the form, the copy holds it."""
+    assert set(part_names("fasternet_block")) == {"reference", "gemm", "onednn"}
+    assert set(part_names("strip_attention")) == {"reference", "onednn"}
+    assert block_parts(InferenceOptions()) == {"fasternet_block": "gemm", "strip_attention": "reference"}
+    assert block_parts(InferenceOptions(gemm_blocks=False))["fasternet_block"] == "reference"
+
+    def blocks(model: torch.nn.Module) -> list[torch.nn.Module]:
+        return [m for m in model.modules() if isinstance(m, FasterNetBlock | GemmFasterNetBlock)]
+
+    fast = optimize_for_inference(model_s).model
+    assert blocks(fast) and all(isinstance(m, GemmFasterNetBlock) for m in blocks(fast))
+    assert len(blocks(fast)) == len(blocks(model_s))
+    plain = optimize_for_inference(model_s, InferenceOptions(gemm_blocks=False)).model
+    assert all(type(m) is FasterNetBlock for m in blocks(plain))
+    assert sum(isinstance(m, StripAttention) for m in fast.modules()) == 3
 
 
 def test_architecture_without_components_gets_generic_transforms_and_one_warning():

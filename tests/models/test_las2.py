@@ -154,11 +154,11 @@ def test_components_default_to_reference_and_hold_no_state() -> None:
 
     model = las2.create_model("las2-s")
     assert model.correlation.method == "reference" and model.correlation_backward == "fused"
-    assert model.regression.mode == "reference" and model.upsample.mode == "reference"
+    assert model.parts == {"correlation": "reference", "regression": "reference", "upsample": "reference"}
     assert not model.normalize.fused and not model.batch_views and model.renormalize_left
     keys = list(model.state_dict())
     model.use_inference_components(InferenceOptions(batch_views=True))
-    assert model.correlation.method == "band" and model.upsample.mode == "banded" and model.batch_views
+    assert model.parts["correlation"] == "band" and model.parts["upsample"] == "banded" and model.batch_views
     assert model.renormalize_left
     model.use_inference_components(InferenceOptions(precision="bf16"))
     assert not model.renormalize_left  # bf16 keeps its (half-size) normalised left image

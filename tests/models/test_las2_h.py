@@ -337,10 +337,9 @@ def test_lookup_exports_to_onnx_and_matches_onnxruntime() -> None:
 
 
 def test_a_built_model_runs_the_reference_components(tiny_h: LAS2H) -> None:
-    from las2.models.las2_h import softmax_upsample
     from las2.models.lookup import GridSampleEncoding
     from las2.models.update import UpdateBlock
-    from las2.models.upsampling import disparity_regression
+    from las2.models.upsampling import disparity_regression, softmax_upsample
 
     assert type(tiny_h.encoding) is GridSampleEncoding and type(tiny_h.update_block) is UpdateBlock
     assert tiny_h.regression is disparity_regression and tiny_h.upsample is softmax_upsample

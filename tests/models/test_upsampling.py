@@ -5,9 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from las2.models.parts import build_part, part_names
 from las2.models.upsampling import (
-    ContextUpsampler,
-    SoftArgmax,
     context_upsample,
     disparity_regression,
     graph_context_upsample,
@@ -45,25 +44,25 @@ def test_graph_forms_match_reference():
     torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("mode", ContextUpsampler.MODES)
+@pytest.mark.parametrize("mode", part_names("upsample"))
 def test_upsampler_modes(mode):
     torch.manual_seed(1)
     disparity = torch.rand(1, 1, 4, 5) * 100
     logits = torch.randn(1, 9, 16, 20).contiguous(memory_format=CL)
     expected = context_upsample(disparity, torch.softmax(logits, dim=1).float())
-    out = ContextUpsampler(mode)(disparity, logits)
+    out = build_part("upsample", mode)(disparity, logits)
     assert out.dtype == torch.float32 and out.shape == (1, 1, 16, 20)
     torch.testing.assert_close(out, expected, rtol=1e-6, atol=1e-4)
     if mode == "reference":
         assert torch.equal(out, expected)
 
 
-@pytest.mark.parametrize("mode", SoftArgmax.MODES)
+@pytest.mark.parametrize("mode", part_names("regression"))
 def test_soft_argmax_modes(mode):
     torch.manual_seed(2)
     logits = (torch.randn(1, 48, 3, 4) * 4).bfloat16().contiguous(memory_format=CL)
     ref_d, ref_p = disparity_regression(logits.float())
-    d, p = SoftArgmax(mode)(logits)
+    d, p = build_part("regression", mode)(logits)
     if mode == "reference":  # the model's own: runs in the logits' dtype
         assert d.dtype == torch.bfloat16
         return
@@ -88,8 +87,10 @@ def test_pixel_row_regression_matches_reference(layout):
     torch.testing.assert_close(p, ref_p, rtol=1e-5, atol=1e-6)
 
 
-def test_components_check_their_mode():
-    with pytest.raises(ValueError, match="upsampling mode"):
-        ContextUpsampler("bicubic")
-    with pytest.raises(ValueError, match="regression mode"):
-        SoftArgmax("argmax")
+def test_slots_hold_the_three_forms_and_refuse_others():
+    assert part_names("regression") == ("reference", "pixel_row", "graph")
+    assert part_names("upsample") == ("reference", "banded", "graph")
+    with pytest.raises(KeyError, match="no part 'bicubic' for slot 'upsample'"):
+        build_part("upsample", "bicubic")
+    with pytest.raises(KeyError, match="no part 'argmax' for slot 'regression'"):
+        build_part("regression", "argmax")
