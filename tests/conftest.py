@@ -12,6 +12,13 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.fixture(autouse=True)
+def _las2_cache_in_tmp(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test (and the commands it runs) gets an empty las2 cache: a graph cached by ``las2 export --cache``
+    on this machine would otherwise change which runtime ``las2 predict`` uses."""
+    monkeypatch.setenv("LAS2_CACHE_DIR", str(tmp_path_factory.mktemp("las2-cache")))
+
+
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     """The read-only ``shared`` folder beside the repository (real samples, docs, reference vectors)."""

@@ -248,6 +248,7 @@ def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
         precision=getattr(args, "precision", "fp32"),
         compile=getattr(args, "compile", False),
         onnx=getattr(args, "onnx", None) or None,
+        runtime=getattr(args, "runtime", "torch"),
         **options,
     )
 

@@ -25,6 +25,7 @@ examples:
   las2 export --model las2-h --weights LAS2_H.pth --iters 4 --opset 17 -o las2_h_384x1248.onnx
   las2 export --model las2-m --weights LAS2_M.pth --dynamic -o las2_m_dynamic.onnx
   las2 predict left.png right.png --onnx las2_s.onnx
+  las2 export --cache          # then `las2 predict` runs the shipped model without importing torch
 """
 
 
@@ -39,7 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="default",
         help="checkpoint (.safetensors/.pth), 'hf:<owner>/<repo>/<file>', 'default' (shipped weights) or 'random'",
     )
-    parser.add_argument("-o", "--output", required=True, type=Path, help="output .onnx file")
+    parser.add_argument("-o", "--output", default=None, type=Path, help="output .onnx file (or --cache)")
+    parser.add_argument(
+        "--cache",
+        action="store_true",
+        help="export the shipped model's dynamic graph into las2's cache instead of -o, where `las2 predict` "
+        "runs it through onnxruntime without importing torch (needs the default --weights)",
+    )
     parser.add_argument("--height", type=int, default=384, help="input height, multiple of 32 (default 384)")
     parser.add_argument("--width", type=int, default=1248, help="input width, multiple of 32 (default 1248)")
     parser.add_argument(
@@ -95,9 +102,18 @@ def run(args: argparse.Namespace) -> int:
 
     if is_classical(args.model):
         raise InputError(f"las2 export supports {names_text(model_names(), 'and')}, not {args.model}")
-    if args.output.suffix.lower() != ".onnx":
+    if args.cache:
+        if args.output is not None:
+            raise InputError("--cache writes into las2's cache; drop -o")
+        if args.weights != "default" or args.fp16 or args.iters is not None:
+            raise InputError("--cache keeps the shipped weights in fp32; for other weights or --fp16 export with -o")
+        args.dynamic = True
+    elif args.output is None:
+        raise InputError("give the output file with -o FILE.onnx, or --cache")
+    elif args.output.suffix.lower() != ".onnx":
         raise InputError(f"the output file must end in .onnx, got {args.output}")
-    prepare_output_file(args.output)
+    else:
+        prepare_output_file(args.output)
     import torch
 
     if args.threads:
@@ -121,10 +137,11 @@ def run(args: argparse.Namespace) -> int:
         f"{'fp16' if args.fp16 else 'fp32'}" + (f", {iters} iterations" if iters else ""),
         file=sys.stderr,
     )
-    with atomic_write(args.output) as tmp:
+
+    def write_checked(path: Path) -> None:
         export_onnx(
             model,
-            tmp,
+            path,
             args.height,
             args.width,
             dynamic=args.dynamic,
@@ -136,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         pair = "embedded Motorcycle pair" if args.left is None else f"{args.left}, {args.right}"
         for height, width in sizes:
             left, right = sample_pair(height, width, args.left, args.right)
-            check = compare_onnx(tmp, model, left, right, iters=iters, threads=args.threads)
+            check = compare_onnx(path, model, left, right, iters=iters, threads=args.threads)
             status = "ok" if check.passed(tolerance) else "FAILED"
             print(
                 f"las2 export: check {height}x{width} ({pair}): onnxruntime vs PyTorch fp32: max |dd| = "
@@ -147,9 +164,21 @@ def run(args: argparse.Namespace) -> int:
             if not check.passed(tolerance):
                 raise Las2Error(
                     f"the ONNX graph differs from PyTorch by {check.disparity_max_abs:.3g} px at "
-                    f"{height}x{width} (tolerance {tolerance:g} px); {args.output} was not written"
+                    f"{height}x{width} (tolerance {tolerance:g} px); {args.output or 'the cache'} was not written"
                 )
-        size_mb = tmp.stat().st_size / 1e6
+
+    if args.cache:
+        from las2.inference.graph_cache import store_cached_graph
+        from las2.models.pretrained import default_weights
+
+        shipped = default_weights(name)
+        if shipped is None:
+            raise InputError(f"no trained weights ship with las2 for {name}: --cache stores the shipped model only")
+        args.output = store_cached_graph(name, shipped, write_checked)
+    else:
+        with atomic_write(args.output) as tmp:
+            write_checked(tmp)
+    size_mb = args.output.stat().st_size / 1e6
     print(f"las2 export: wrote {args.output} ({size_mb:.1f} MB)", file=sys.stderr)
     print(args.output)
     return 0

@@ -37,6 +37,10 @@ examples:
   las2 predict raw_left.png raw_right.png --rectify stereo.yaml --save pfm,color,ply
   las2 predict --sbs 'zed/*.png' -o out
   las2 predict --video left.mp4 right.mp4 -o out --rectify stereo.yaml
+
+A quicker start on the CPU: `pip install 'las2[onnx]'` and `las2 export --cache` once; then predict with the
+shipped model runs its cached ONNX graph through onnxruntime without importing torch (the same disparities
+within 1e-3 px; --runtime torch runs PyTorch).
 """
 
 
@@ -47,6 +51,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_model_arguments(parser)
     add_scale_arguments(parser)
     parser.add_argument("--onnx", default=None, help="run an exported ONNX model through onnxruntime instead")
+    parser.add_argument(
+        "--runtime",
+        choices=("auto", "torch"),
+        default="auto",
+        help="auto: the shipped model's cached graph through onnxruntime, without importing torch, where "
+        "`las2 export --cache` has made one and the options are the defaults (CPU, fp32); else PyTorch. "
+        "torch: always PyTorch (default: auto)",
+    )
     parser.add_argument(
         "--save",
         default="pfm,png16,color",

@@ -30,12 +30,9 @@ _VERSION = 1
 
 def default_cache_dir() -> Path:
     """Directory for index caches (see module docstring)."""
-    env = os.environ.get("LAS2_CACHE_DIR")
-    if env:
-        return Path(env) / "index"
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg) if xdg else Path.home() / ".cache"
-    return base / "las2" / "index"
+    from las2.inference.graph_cache import cache_root
+
+    return cache_root() / "index"
 
 
 def _walk(root: str) -> tuple[list[tuple[str, int]], list[str]]:

@@ -34,6 +34,7 @@ def build_matcher(
     max_disp: float | None = None,
     sgbm_range: str = "fixed",
     onnx: str | Path | None = None,
+    runtime: str = "torch",
 ) -> Any:
     """A matcher with ``predict(left, right) -> StereoPrediction``, for any name las2 knows.
 
@@ -48,6 +49,9 @@ def build_matcher(
         sgbm_range: ``"fixed"`` (0..max_disp) or ``"gt"`` (each image's ground-truth range: an evaluation
             oracle returned as is, see :func:`build_classical`).
         onnx: an ONNX graph to run instead of ``name`` (``las2 eval/predict --onnx``).
+        runtime: ``"torch"``, or ``"auto"`` (``las2 predict``'s default): the shipped model's cached ONNX graph
+            through onnxruntime where the options allow it (:func:`las2.inference.graph_cache.quick_start_graph`),
+            else PyTorch.
     Returns:
         :class:`las2.StereoMatcher` (LAS2 models), :class:`las2.inference.sgbm.SGBMMatcher`,
         :class:`las2.inference.onnx.OnnxMatcher`, or for
@@ -70,6 +74,12 @@ def build_matcher(
         if name is not None or weights not in ("default", None):
             raise InputError("--onnx runs the graph's own weights; drop --model / --weights")
         return OnnxMatcher(onnx, threads=threads)
+    if runtime not in ("torch", "auto"):
+        raise InputError(f"runtime must be 'torch' or 'auto', got {runtime!r}")
+    if runtime == "auto" and not is_classical(name):
+        graph = _quick_start(name, weights, device, iters, optimize, precision, compile, threads)
+        if graph is not None:
+            return graph
     from las2.inference.api import StereoMatcher
 
     if is_classical(name):
@@ -89,3 +99,20 @@ def build_matcher(
         precision=precision,
         compile=compile,
     )
+
+
+def _quick_start(name, weights, device, iters, optimize, precision, compile, threads) -> Any:
+    """An :class:`~las2.inference.onnx.OnnxMatcher` on the shipped model's cached graph, or None."""
+    from las2.inference.graph_cache import quick_start_graph
+
+    graph = quick_start_graph(
+        name, weights, device, optimize=optimize, precision=precision, compile=compile, iters=iters
+    )
+    if graph is None:
+        return None
+    from las2.inference.onnx import OnnxMatcher
+
+    matcher = OnnxMatcher(graph, threads=threads)
+    matcher.model_name = graph.stem.rsplit("-", 1)[0]
+    matcher.weights_description = f"shipped default weights, as the onnxruntime graph cached in {graph}"
+    return matcher
