@@ -10,15 +10,16 @@ into two temporary folders. Then, alternating in each repetition on the same war
 
 Memory (``memory``): ``--predictions`` calls of ``StereoMatcher.predict`` on one decoded pair; the process's
 resident set (VmRSS) is read after every call. Reported: RSS after the warm-up calls, at the end, the largest
-value, and the least-squares slope over the calls after warm-up (MB per 1,000 predictions).
+value, the least-squares slope over the calls after warm-up (MB per 1,000 predictions), and the RSS right after
+``import torch`` and after building the matcher, to read the others against.
 
 Usage::
 
     python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16
     python benchmarks/many_pairs.py throughput --root ../shared/data --pairs 100 --optimize --precision bf16 --compile
-    python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize --precision bf16
-    python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize --precision bf16 \
-        --bound-heap                                      # as las2 predict runs (bounded heap)
+    python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize
+    python benchmarks/many_pairs.py memory --root ../shared/data --predictions 1000 --optimize \
+        --heap system                                     # glibc's own thresholds instead of StereoMatcher's bound
 """
 
 from __future__ import annotations
@@ -141,15 +142,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--predictions", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument(
-        "--bound-heap",
-        action="store_true",
-        help="bound glibc's heap as las2 predict does (las2.commands.common.bound_heap_for)",
+        "--heap",
+        choices=["bounded", "system"],
+        default="bounded",
+        help="StereoMatcher(heap=...): bounded (the default, as las2 predict on a folder) or glibc's own",
     )
     parser.add_argument("--json", default="", help="also write the result as JSON here")
     args = parser.parse_args(argv)
     left = Path(args.left or Path(args.root) / KITTI_PAIR[0])
     right = Path(args.right or Path(args.root) / KITTI_PAIR[1])
 
+    import torch  # noqa: F401  (the baseline the figures above it are read against)
+
+    rss_torch = rss_mb()
     from las2.inference.api import StereoMatcher
     from las2.inference.image_input import to_rgb
 
@@ -160,12 +165,10 @@ def main(argv: list[str] | None = None) -> int:
         optimize=args.optimize,
         precision=args.precision,
         compile=args.compile,
+        heap=args.heap,
     )
-    if args.bound_heap:
-        from las2.commands.common import bound_heap_for
-
-        if not bound_heap_for(matcher):
-            raise SystemExit("--bound-heap changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
+    if args.heap == "bounded" and not matcher.heap_bounded:
+        raise SystemExit("--heap bounded changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     pair = (to_rgb(left, keep_uint8=True), to_rgb(right, keep_uint8=True))
     started = rss_mb()
     result = (throughput if args.mode == "throughput" else memory)(args, matcher, left, right, pair)
@@ -175,9 +178,10 @@ def main(argv: list[str] | None = None) -> int:
         optimize=args.optimize,
         precision=args.precision,
         compile=args.compile,
-        bound_heap=args.bound_heap,
+        heap=args.heap,
         threads=args.threads,
         size=list(pair[0].shape[:2]),
+        rss_after_import_torch_mb=rss_torch,
         rss_after_model_mb=started,
     )
     print(json.dumps(result, indent=2))

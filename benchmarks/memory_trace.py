@@ -11,15 +11,18 @@ after ``import torch``:
   innermost operator that made them (``torch.profiler`` memory events).
 
 ``--predict`` runs ``StereoMatcher.predict`` on uint8 arrays (disparity and confidence) instead of the bare
-model; ``--bound-heap`` bounds glibc's heap as ``las2 predict``, ``demo`` and ``eval`` do
-(:func:`las2.deploy.runtime.bound_heap`, with :func:`~las2.deploy.runtime.compact_heap` around the first run).
+model, with the matcher's own heap policy (``--heap bounded``, its default: glibc's heap bounded and the first
+call compacted; ``--heap system``: glibc's own thresholds); ``--bound-heap`` bounds the bare model's process
+the same way (:func:`las2.deploy.runtime.bound_heap`, with :func:`~las2.deploy.runtime.compact_heap` around the
+first run).
 
 The difference between the heap and the bytes in use is fragmentation. Allocator settings such as
 ``GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576`` or ``MKL_DISABLE_FAST_MM=1`` can be tried from the
 environment::
 
     python benchmarks/memory_trace.py --model las2-s --precision bf16 --by-op
-    python benchmarks/memory_trace.py --precision bf16 --predict --runs 4 --bound-heap
+    python benchmarks/memory_trace.py --precision bf16 --predict --runs 4
+    python benchmarks/memory_trace.py --predict --runs 4 --heap system
     GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576 python benchmarks/memory_trace.py --precision bf16
 
 Prints one JSON object. Linux with glibc only.
@@ -113,7 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--bound-heap",
         action="store_true",
-        help="as las2 predict/demo/eval do: bound_heap() after building, compact_heap() around the first run",
+        help="the bare model: bound_heap() after building, compact_heap() around the first run (as StereoMatcher)",
+    )
+    parser.add_argument(
+        "--heap",
+        choices=("bounded", "system"),
+        default="bounded",
+        help="--predict: StereoMatcher(heap=...), bounded (its default) or glibc's own thresholds",
     )
     args = parser.parse_args(argv)
 
@@ -127,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     import las2
     from las2.deploy.inference import optimize_for_inference
     from las2.deploy.precision import emulated_bf16_note
-    from las2.deploy.runtime import bound_heap, compact_heap
+    from las2.deploy.runtime import bound_heap_for_model, compact_heap
 
     if note := emulated_bf16_note(args.precision):
         print(note, file=sys.stderr)
@@ -139,9 +148,13 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.no_onednn_fusion:
             raise SystemExit("--no-onednn-fusion applies to the bare model, not to --predict")
+        if args.bound_heap:  # the matcher's own bounded heap (--heap bounded)
+            args.heap = "bounded"
         matcher = las2.StereoMatcher(
-            args.model, weights=args.weights, optimize=not args.no_optimize, precision=args.precision
+            args.model, weights=args.weights, optimize=not args.no_optimize, precision=args.precision, heap=args.heap
         )
+        if args.heap == "bounded" and not matcher.heap_bounded:
+            raise SystemExit("--heap bounded changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
         rng = np.random.default_rng(0)
         left_rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
         right_rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
@@ -153,11 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             )
         left = torch.rand(1, 3, h, w) * 255
         right = torch.rand(1, 3, h, w) * 255
-    if args.bound_heap:
-        from las2.commands.common import heap_mmap_threshold_for
-
-        threshold = heap_mmap_threshold_for(matcher.model if args.predict else model)  # what the CLI sets
-        if not bound_heap(mmap_threshold=threshold):
+    if args.bound_heap and not args.predict:
+        if not bound_heap_for_model(model):  # what StereoMatcher sets
             raise SystemExit("--bound-heap: bound_heap() changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     peak = {"in_use": 0.0, "heap": 0.0}
     done = threading.Event()
@@ -182,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     sampler = threading.Thread(target=poll, daemon=True)
     sampler.start()
     for i in range(args.runs):
-        with compact_heap() if i == 0 and not args.predict else contextlib.nullcontext():
+        with compact_heap() if i == 0 and not args.predict else contextlib.nullcontext():  # predict: its own
             run()
     done.set()
     sampler.join()
@@ -192,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         "precision": args.precision,
         "optimized": not args.no_optimize,
         "predict": args.predict,
-        "bound_heap": args.bound_heap,
+        "bound_heap": args.bound_heap or (args.predict and matcher.heap_bounded),
         "onednn_fusion": not args.no_onednn_fusion,
         "size": [h, w],
         "threads": args.threads,

@@ -81,11 +81,8 @@ def child(args: argparse.Namespace) -> None:
     model = create_model(choice.name, weights=choice.weights)
     mark("weights")
     fast = las2.deploy.inference.optimize_for_inference(model, inplace=True)
-    matcher = las2.inference.api.StereoMatcher(fast, device="cpu", threads=cli_args.threads)
-    if args.before:
-        from las2.commands.common import bound_heap_for
-
-        bound_heap_for(matcher)
+    heap = "bounded" if args.before else "system"
+    matcher = las2.inference.api.StereoMatcher(fast, device="cpu", threads=cli_args.threads, heap=heap)
     mark("optimize")
     from las2.inference.image_input import check_pair, to_rgb
 

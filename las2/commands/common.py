@@ -253,29 +253,6 @@ def build_matcher(args: argparse.Namespace, **options: Any) -> Any:
     )
 
 
-def bound_heap_for(matcher: Any) -> bool:
-    """:func:`las2.deploy.runtime.bound_heap` for this command's process when ``matcher`` runs a LAS2 network on
-    the CPU (then :class:`las2.StereoMatcher` also compacts its first call at each size; LAS2-S bf16 predict at
-    384×1248: 153–168 → 114–125 MB peak at the same speed). LAS2-H, whose iterations allocate many large blocks
-    anew, gets the higher :data:`~las2.deploy.runtime.HEAP_MMAP_THRESHOLD_ITERATIVE`. Not for SGBM or ONNX
-    matchers. Returns whether the thresholds were set."""
-    from las2.deploy.runtime import bound_heap
-
-    model = getattr(matcher, "model", None)
-    if model is None or getattr(matcher, "device", None) != "cpu":
-        return False
-    return bound_heap(mmap_threshold=heap_mmap_threshold_for(model))
-
-
-def heap_mmap_threshold_for(model: Any) -> int:
-    """The glibc mmap threshold :func:`bound_heap_for` sets for ``model`` (bytes): 4 MB, or
-    :data:`~las2.deploy.runtime.HEAP_MMAP_THRESHOLD_ITERATIVE` for LAS2-H (also inside wrappers)."""
-    from las2.deploy.runtime import HEAP_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD_ITERATIVE
-    from las2.models.records import is_iterative
-
-    return HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_MMAP_THRESHOLD
-
-
 def _expand(spec: str) -> list[Path]:
     if any(ch in spec for ch in "*?["):
         return [Path(p) for p in sorted(glob.glob(spec)) if Path(p).is_file()]

@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     import warnings
 
-    from las2.commands.common import bound_heap_for, build_matcher, check_model_options, prepare_output_dir
+    from las2.commands.common import build_matcher, check_model_options, prepare_output_dir
     from las2.eval.benchmark_sets import skimage_motorcycle_sample
     from las2.eval.metrics import bad, epe
     from las2.outputs import colour_range, write_outputs
@@ -40,8 +40,7 @@ def run(args: argparse.Namespace) -> int:
     left, right, gt, valid = pair["left"], pair["right"], pair["disparity"], pair["valid"]
     with warnings.catch_warnings():  # an untrained model is said below, in the weights line
         warnings.simplefilter("ignore")
-        matcher = build_matcher(args)
-        bound_heap_for(matcher)
+        matcher = build_matcher(args)  # on the CPU it bounds the heap (StereoMatcher's default)
     random_weights = matcher.weights_description.startswith("random")
     print(f"model:   {matcher.model_name} on {matcher.device}")
     print(f"weights: {matcher.weights_description}")

@@ -72,7 +72,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from las2.commands.common import (
         MAX_DISPARITY,
-        bound_heap_for,
         build_matcher,
         check_model_options,
         check_number,
@@ -93,7 +92,6 @@ def run(args: argparse.Namespace) -> int:
     protocol = get_protocol(args.dataset, max_disp=args.max_disp)
     dataset = load_benchmark(args.dataset, args.root)
     matcher = build_matcher(args, max_disp=args.max_disp, sgbm_range=args.sgbm_range)
-    bound_heap_for(matcher)
     model_name = getattr(matcher, "model_name", None) or args.model or "onnx"
     save_dir = args.save_dir
     if save_dir is None:  # a given --save-dir was checked before anything was loaded

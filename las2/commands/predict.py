@@ -9,7 +9,6 @@ from pathlib import Path
 from las2.commands import rig as rig_options
 from las2.commands.common import (
     add_model_arguments,
-    bound_heap_for,
     build_matcher,
     output_names,
     prepare_output_dir,
@@ -214,9 +213,8 @@ def run(args: argparse.Namespace) -> int:
 
     jobs = [(lp, rp, name) for (lp, rp), name in zip(pairs, names, strict=True)]
     first = _Prefetch(read, jobs[0]) if rig is None else None  # decoding releases the GIL: it overlaps the loading
-    matcher = build_matcher(args)
-    if len(pairs) > 1:  # a bounded heap keeps memory flat over many pairs; for one it only costs page faults
-        bound_heap_for(matcher)
+    # a bounded heap keeps memory flat over many pairs; for one it only costs page faults
+    matcher = build_matcher(args, heap="bounded" if len(pairs) > 1 else "system")
     print(
         f"las2 predict: {len(pairs)} pair(s), model {getattr(matcher, 'model_name', 'onnx')}, "
         f"weights: {getattr(matcher, 'weights_description', '-')}",

@@ -9,10 +9,10 @@
   CPU, Triton on CUDA; where compiling fails it warns once and runs uncompiled).
 - :func:`strict_fp32`: IEEE fp32 convolutions and matmuls on CUDA (no TF32), required for 1e-4 px parity with
   the CPU on Ampere and newer GPUs.
-- :func:`bound_heap`: glibc allocator thresholds for inference processes (``las2 predict``, ``demo`` and
-  ``eval`` set them for the feed-forward models): less resident memory at no measured speed cost;
-  :func:`compact_heap` lowers the mmap threshold for a call that creates lasting state (the first inference
-  at a size) in such a process.
+- :func:`bound_heap`: glibc allocator thresholds for inference processes: less resident memory at no measured
+  speed cost. :class:`las2.StereoMatcher` sets them for a LAS2 network on the CPU
+  (:func:`bound_heap_for_model`, unless built with ``heap="system"``); :func:`compact_heap` lowers the mmap
+  threshold for a call that creates lasting state (the first inference at a size) in such a process.
 """
 
 from __future__ import annotations
@@ -159,12 +159,16 @@ HEAP_MMAP_THRESHOLD = 4 << 20
 HEAP_TRIM_THRESHOLD = 64 << 20
 """Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back."""
 HEAP_MMAP_THRESHOLD_ITERATIVE = 32 << 20
-"""The mmap threshold :func:`las2.commands.common.bound_heap_for` gives LAS2-H: glibc's largest adaptive one
+"""The mmap threshold :func:`bound_heap_for_model` gives LAS2-H: glibc's largest adaptive one
 (what an unbounded process settles on), since H's iterations allocate many multi-megabyte blocks anew and mapping
 them from 4 MB up is slower. Bounded at it, H runs at its unbounded speed and :func:`compact_heap` packs its
 first call (the peak resident set sizes are in ``docs/deployment.md``)."""
 HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
 """Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
+HEAP_POLICIES = ("bounded", "system")
+"""What :class:`las2.StereoMatcher` does with glibc's allocator on the CPU (its ``heap`` argument): ``bounded``
+(:func:`bound_heap_for_model`, and :func:`compact_heap` around its first call at each size) or ``system``
+(glibc's own, adaptive thresholds)."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
 _bounded_heap: tuple[Any, int] | None = None  # (mallopt, mmap threshold) once bound_heap() has set it
 _compact_lock = threading.Lock()
@@ -183,7 +187,7 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     For LAS2-H, whose iterations allocate many large blocks anew, the 4 MB threshold maps and faults them in again
     on every call: bound it at
     :data:`HEAP_MMAP_THRESHOLD_ITERATIVE`. Process-wide: call it once, early, in a process that runs inference
-    (``las2 predict``, ``las2 demo`` and ``las2 eval`` do on the CPU, :func:`las2.commands.common.bound_heap_for`).
+    (:class:`las2.StereoMatcher` does for a LAS2 network on the CPU, :func:`bound_heap_for_model`).
     Returns False and changes nothing where the C library is not glibc or the environment already sets allocator
     options (``MALLOC_*`` or a ``malloc`` entry in ``GLIBC_TUNABLES``): the user's settings win.
     """
@@ -206,6 +210,37 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     global _bounded_heap
     _bounded_heap = (mallopt, int(mmap_threshold))
     return True
+
+
+def heap_mmap_threshold_for(model: Any) -> int:
+    """The glibc mmap threshold :func:`bound_heap_for_model` sets for ``model`` (bytes):
+    :data:`HEAP_MMAP_THRESHOLD`, or :data:`HEAP_MMAP_THRESHOLD_ITERATIVE` for LAS2-H (also inside wrappers)."""
+    from las2.models.records import is_iterative
+
+    return HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_MMAP_THRESHOLD
+
+
+def bound_heap_for_model(model: Any) -> bool:
+    """:func:`bound_heap` at ``model``'s threshold (:func:`heap_mmap_threshold_for`) for a process that runs it on
+    the CPU. The bound is process-wide and never drops below one this process already set: after a LAS2-H
+    matcher, a LAS2-S matcher keeps H's higher threshold (S runs as fast with it). Returns whether the thresholds
+    are set (False where :func:`bound_heap` changes nothing)."""
+    threshold = heap_mmap_threshold_for(model)
+    if _bounded_heap is not None:
+        threshold = max(threshold, _bounded_heap[1])
+    return bound_heap(mmap_threshold=threshold)
+
+
+def heap_bound() -> int | None:
+    """The mmap threshold (bytes) :func:`bound_heap` set in this process, or None where it set none."""
+    return None if _bounded_heap is None else _bounded_heap[1]
+
+
+def check_heap_policy(heap: str) -> str:
+    """``heap`` if it is one of :data:`HEAP_POLICIES`, else :class:`~las2.errors.InputError`."""
+    if heap not in HEAP_POLICIES:
+        raise InputError(f"heap must be one of {list(HEAP_POLICIES)}, got {heap!r}")
+    return heap
 
 
 @contextlib.contextmanager

@@ -56,6 +56,14 @@ class StereoMatcher(PairPipeline):
             after 8 sizes torch runs new sizes uncompiled. Needs a C++ compiler on the CPU (Triton on CUDA);
             where compiling fails, the model runs uncompiled after one
             :class:`las2.deploy.runtime.CompileFallbackWarning`. Not for the classical matcher.
+        heap: what a LAS2 network on the CPU does with glibc's allocator. ``"bounded"`` (default): the process's
+            mmap threshold is fixed (:func:`las2.deploy.runtime.bound_heap_for_model`: intermediates from 4 MB
+            up, 32 MB for LAS2-H, are mapped on their own and returned when freed) and the first call at each
+            input size runs inside :func:`las2.deploy.runtime.compact_heap`, so resident memory stays flat over
+            many calls, as in ``las2 predict`` on a folder. Process-wide; it changes nothing where the
+            environment sets ``MALLOC_*`` or a ``malloc`` entry of ``GLIBC_TUNABLES`` (yours win), nor off
+            glibc. ``"system"``: glibc's own adaptive thresholds (a single call may be a little faster, at a
+            higher peak). Ignored on CUDA/MPS and by the classical matcher.
 
     Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
     padding run concurrently, the model calls are serialised by a lock (the fast LAS2-H pass keeps per-pass
@@ -73,17 +81,19 @@ class StereoMatcher(PairPipeline):
         optimize: bool | None = None,
         precision: str = "fp32",
         compile: bool = False,
+        heap: str = "bounded",
     ) -> None:
         import torch
 
         from las2.deploy.precision import precision_from_amp
-        from las2.deploy.runtime import set_threads
+        from las2.deploy.runtime import bound_heap_for_model, check_heap_policy, set_threads
         from las2.models.records import is_iterative
 
         if threads is not None:
             set_threads(threads)
         if iters is not None and int(iters) < 1:
             raise InputError(f"iters must be at least 1, got {iters}")
+        self.heap = check_heap_policy(heap)
         self.device = resolve_device(device)
         self.precision = precision_from_amp(amp, precision)
         self.iters = iters
@@ -135,6 +145,9 @@ class StereoMatcher(PairPipeline):
                 raise InputError(f"compile applies to LAS2 networks, not to the classical matcher {self.model_name!r}")
             self.precision = "fp32"
         self.optimized = bool(optimize) and self.model is not None
+        on_cpu = self.model is not None and self.device == "cpu"
+        self.heap_bounded = self.heap == "bounded" and on_cpu and bound_heap_for_model(self.model)
+        """Whether this matcher bounded the process's heap (``heap="bounded"`` on the CPU, where glibc allows it)."""
         self._model_takes_iters = self.iters is not None and self.model is not None and is_iterative(self.model)
         self._takes_uint8 = _takes_uint8(self.model)
 
@@ -208,13 +221,13 @@ class StereoMatcher(PairPipeline):
 
     def _first_call_heap(self, input_shape: tuple[int, ...]) -> Any:
         """:func:`las2.deploy.runtime.compact_heap` for the first CPU call at each (padded) input shape, the
-        call that creates oneDNN's primitives and packed weights; a no-op unless the process bounded its heap
-        (:func:`las2.deploy.runtime.bound_heap`). Called under the lock."""
+        call that creates oneDNN's primitives and packed weights; a no-op with ``heap="system"`` and unless the
+        process bounded its heap (:func:`las2.deploy.runtime.bound_heap`). Called under the lock."""
         import contextlib
 
         from las2.deploy.runtime import compact_heap
 
-        if self.device != "cpu" or tuple(input_shape) in self._shapes_run:
+        if self.device != "cpu" or self.heap != "bounded" or tuple(input_shape) in self._shapes_run:
             return contextlib.nullcontext()
         self._shapes_run.add(tuple(input_shape))
         return compact_heap()

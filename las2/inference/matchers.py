@@ -35,6 +35,7 @@ def build_matcher(
     sgbm_range: str = "fixed",
     onnx: str | Path | None = None,
     runtime: str = "torch",
+    heap: str = "bounded",
 ) -> Any:
     """A matcher with ``predict(left, right) -> StereoPrediction``, for any name las2 knows.
 
@@ -52,13 +53,17 @@ def build_matcher(
         runtime: ``"torch"``, or ``"auto"`` (``las2 predict``'s default): the shipped model's cached ONNX graph
             through onnxruntime where the options allow it (:func:`las2.inference.graph_cache.quick_start_graph`),
             else PyTorch.
+        heap: ``"bounded"`` or ``"system"``: glibc's allocator policy of a LAS2 network on the CPU (see
+            :class:`las2.StereoMatcher`); SGBM and ONNX graphs leave the allocator alone.
     Returns:
         :class:`las2.StereoMatcher` (LAS2 models), :class:`las2.inference.sgbm.SGBMMatcher`,
         :class:`las2.inference.onnx.OnnxMatcher`, or for
         ``sgbm_range="gt"`` :class:`las2.inference.classical.GroundTruthRangeSGBM`.
     """
+    from las2.deploy.runtime import check_heap_policy
     from las2.weights_spec import weights_spec
 
+    check_heap_policy(heap)
     weights = weights_spec(weights)
     if onnx is None and is_onnx(name):
         name, onnx = None, name
@@ -98,6 +103,7 @@ def build_matcher(
         optimize=optimize,
         precision=precision,
         compile=compile,
+        heap=heap,
     )
 
 

@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from las2.commands.common import bound_heap_for, build_matcher, check_model_options
+    from las2.commands.common import build_matcher, check_model_options
     from las2.serve.settings import ServeSettings, require_serve
 
     check_model_options(args)
@@ -67,7 +67,6 @@ def run(args: argparse.Namespace) -> int:
     from las2.serve.app import create_app
 
     matcher = build_matcher(args)
-    bound_heap_for(matcher)
     settings = ServeSettings(max_upload_bytes=int(args.max_upload_mb * 1e6), max_pixels=int(args.max_megapixels * 1e6))
     app = create_app(matcher, settings)
     print(banner(args.host, args.port, matcher), file=sys.stderr, flush=True)

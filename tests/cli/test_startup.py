@@ -49,8 +49,9 @@ def test_the_console_entry_freezes_the_collector_and_a_call_does_not(tmp_path: P
 def test_the_heap_is_bounded_for_folders_only(pairs: int, bounded: bool, tmp_path: Path, monkeypatch) -> None:
     import las2.commands.predict as predict
 
-    calls = []
-    monkeypatch.setattr(predict, "bound_heap_for", lambda matcher: calls.append(matcher))
+    heaps = []
+    build = predict.build_matcher
+    monkeypatch.setattr(predict, "build_matcher", lambda args, heap: heaps.append(heap) or build(args, heap=heap))
     rng = np.random.default_rng(0)
     for side in ("l", "r"):
         (tmp_path / side).mkdir()
@@ -61,7 +62,7 @@ def test_the_heap_is_bounded_for_folders_only(pairs: int, bounded: bool, tmp_pat
     )  # fmt: skip
     argv = ["predict", left, right, "-o", str(tmp_path / "out"), "--weights", "random", "--save", "npy"]
     assert main([*argv, "--model", "las2-s", "--device", "cpu"]) == 0
-    assert bool(calls) is bounded
+    assert heaps == ["bounded" if bounded else "system"]
 
 
 def test_threads_above_the_cores_warn_once() -> None:

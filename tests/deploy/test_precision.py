@@ -138,19 +138,49 @@ def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
     assert _run_probe(body, "0") == ["False", "False"]
 
 
-def test_bound_heap_for_cpu_networks_with_a_higher_threshold_for_las2_h(monkeypatch):
-    """The CLI bounds the heap for LAS2 networks on the CPU: S/M/L at 4 MB, LAS2-H (slower with 4 MB) at glibc's
-    largest adaptive threshold; not for SGBM."""
+def test_stereo_matcher_bounds_the_heap_for_cpu_networks_unless_told_not_to(monkeypatch):
+    """A LAS2 network on the CPU bounds the heap by default: S/M/L at 4 MB, LAS2-H (slower with 4 MB) at glibc's
+    largest adaptive threshold, and a later S keeps a higher bound already set; ``heap="system"`` and SGBM leave
+    the allocator alone (and the first call is not compacted); an unknown policy is an input error."""
     import las2
     import las2.deploy.runtime as runtime
-    from las2.commands.common import bound_heap_for
+    from las2.errors import InputError
+    from las2.inference.matchers import build_matcher
 
     thresholds: list[int] = []
     monkeypatch.setattr(runtime, "bound_heap", lambda mmap_threshold: thresholds.append(mmap_threshold) is None)
-    assert bound_heap_for(las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False))
-    assert bound_heap_for(las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False))
-    from las2.inference.matchers import build_matcher
-
-    assert not bound_heap_for(build_matcher("sgbm"))
+    monkeypatch.setattr(runtime, "_bounded_heap", None)
+    small = las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False)
+    assert small.heap_bounded and small.heap == "bounded"
+    assert las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False).heap_bounded
     assert thresholds == [runtime.HEAP_MMAP_THRESHOLD, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE]
     assert runtime.HEAP_MMAP_THRESHOLD_ITERATIVE == 32 << 20
+    monkeypatch.setattr(runtime, "_bounded_heap", (None, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE))  # as after H
+    assert las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False).heap_bounded
+    assert thresholds[-1] == runtime.HEAP_MMAP_THRESHOLD_ITERATIVE  # never lowered
+    thresholds.clear()
+    system = las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False, heap="system")
+    assert not system.heap_bounded and not getattr(build_matcher("sgbm", weights=None), "heap_bounded", False)
+    assert thresholds == []
+    monkeypatch.setattr(runtime, "_bounded_heap", (None, runtime.HEAP_MMAP_THRESHOLD))
+    assert system._first_call_heap((1, 3, 32, 64)).__class__.__name__ == "nullcontext"
+    assert small._first_call_heap((1, 3, 32, 64)).__class__.__name__ != "nullcontext"
+    with pytest.raises(InputError, match="heap must be one of"):
+        las2.StereoMatcher("las2-s", weights=None, heap="small")
+    with pytest.raises(InputError, match="heap must be one of"):
+        build_matcher("sgbm", weights=None, heap="small")
+
+
+@pytest.mark.skipif(not _glibc(), reason="StereoMatcher bounds glibc's heap; this C library is not glibc")
+def test_a_plain_python_process_gets_the_bounded_heap_from_stereo_matcher():
+    """In a fresh interpreter, building ``StereoMatcher("las2-s")`` on the CPU is enough: a 16 MB block freed and
+    allocated again is then mapped on its own (returned to the system when freed), as under ``las2 predict`` on
+    a folder; with ``heap="system"`` glibc's adaptive threshold serves it from the heap."""
+    body = (
+        "import las2\n"
+        "matcher = las2.StereoMatcher('las2-s', weights=None, optimize=False, heap=sys.argv[1])\n"
+        "libc.free(libc.malloc(16 << 20))\n"
+        "print(matcher.heap_bounded, mapped(16 << 20))\n"
+    )
+    assert _run_probe(body, "bounded") == ["True", "True"]
+    assert _run_probe(body, "system") == ["False", "False"]
