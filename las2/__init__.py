@@ -7,9 +7,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from las2._lazy import lazy_getattr
-
-__version__ = "0.1.0"
+from las2._package import __version__, lazy_getattr
 
 _LAZY = {
     "create_model": "las2.models.registry",

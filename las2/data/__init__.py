@@ -19,7 +19,7 @@ Names below are imported lazily.
 
 from __future__ import annotations
 
-from las2._lazy import lazy_getattr
+from las2._package import lazy_getattr
 
 _LAZY = {
     "build_dataset": "las2.data.readers",

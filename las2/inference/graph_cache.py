@@ -66,7 +66,7 @@ class CachedGraph:
 
 
 def _version() -> str:
-    from las2 import __version__
+    from las2._package import __version__
 
     return __version__
 

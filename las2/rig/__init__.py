@@ -12,7 +12,7 @@ The names below load their module on first use.
 
 from __future__ import annotations
 
-from las2._lazy import lazy_getattr
+from las2._package import lazy_getattr
 
 _LAZY = {
     "CalibrationError": "las2.rig.calibration",

@@ -27,7 +27,7 @@ Names below are imported lazily (this package imports torch).
 
 from __future__ import annotations
 
-from las2._lazy import lazy_getattr
+from las2._package import lazy_getattr
 
 _LAZY = {
     "Trainer": "las2.train.trainer",
