@@ -14,7 +14,9 @@ after ``import torch``:
 model, with the matcher's own heap policy (``--heap bounded``, its default: glibc's heap bounded and the first
 call compacted; ``--heap system``: glibc's own thresholds); ``--bound-heap`` bounds the bare model's process
 the same way (:func:`las2.deploy.runtime.bound_heap`, with :func:`~las2.deploy.runtime.compact_heap` around the
-first run).
+first run); ``--thresholds MMAP_MB TRIM_MB`` bounds it at other thresholds instead (then compacting the first
+run itself). Also reported: minor page faults and system time per run after the first, what a low mmap threshold
+costs on every call.
 
 The difference between the heap and the bytes in use is fragmentation. Allocator settings such as
 ``GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576`` or ``MKL_DISABLE_FAST_MM=1`` can be tried from the
@@ -23,6 +25,7 @@ environment::
     python benchmarks/memory_trace.py --model las2-s --precision bf16 --by-op
     python benchmarks/memory_trace.py --precision bf16 --predict --runs 4
     python benchmarks/memory_trace.py --predict --runs 4 --heap system
+    python benchmarks/memory_trace.py --predict --runs 4 --thresholds 4 64      # a lower bound: more page faults
     GLIBC_TUNABLES=glibc.malloc.mmap_threshold=1048576 python benchmarks/memory_trace.py --precision bf16
 
 Prints one JSON object. Linux with glibc only.
@@ -124,7 +127,17 @@ def main(argv: list[str] | None = None) -> int:
         default="bounded",
         help="--predict: StereoMatcher(heap=...), bounded (its default) or glibc's own thresholds",
     )
+    parser.add_argument(
+        "--thresholds",
+        type=int,
+        nargs=2,
+        metavar=("MMAP_MB", "TRIM_MB"),
+        default=None,
+        help="bound_heap(MMAP_MB, TRIM_MB) instead of the model's own thresholds, first run compacted",
+    )
     args = parser.parse_args(argv)
+
+    import resource
 
     libc = _libc()
     import torch
@@ -136,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     import las2
     from las2.deploy.inference import optimize_for_inference
     from las2.deploy.precision import emulated_bf16_note
-    from las2.deploy.runtime import bound_heap_for_model, compact_heap
+    from las2.deploy.runtime import bound_heap, bound_heap_for_model, compact_heap, heap_bound
 
     if note := emulated_bf16_note(args.precision):
         print(note, file=sys.stderr)
@@ -150,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit("--no-onednn-fusion applies to the bare model, not to --predict")
         if args.bound_heap:  # the matcher's own bounded heap (--heap bounded)
             args.heap = "bounded"
+        if args.thresholds:  # bounded below, at the given thresholds
+            args.heap = "system"
         matcher = las2.StereoMatcher(
             args.model, weights=args.weights, optimize=not args.no_optimize, precision=args.precision, heap=args.heap
         )
@@ -166,7 +181,11 @@ def main(argv: list[str] | None = None) -> int:
             )
         left = torch.rand(1, 3, h, w) * 255
         right = torch.rand(1, 3, h, w) * 255
-    if args.bound_heap and not args.predict:
+    if args.thresholds:
+        mmap_mb, trim_mb = args.thresholds
+        if not bound_heap(mmap_threshold=mmap_mb << 20, trim_threshold=trim_mb << 20):
+            raise SystemExit("--thresholds: bound_heap() changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
+    elif args.bound_heap and not args.predict:
         if not bound_heap_for_model(model):  # what StereoMatcher sets
             raise SystemExit("--bound-heap: bound_heap() changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     peak = {"in_use": 0.0, "heap": 0.0}
@@ -191,9 +210,13 @@ def main(argv: list[str] | None = None) -> int:
 
     sampler = threading.Thread(target=poll, daemon=True)
     sampler.start()
+    compact_here = not args.predict or args.thresholds  # else the matcher compacts its own first call
     for i in range(args.runs):
-        with compact_heap() if i == 0 and not args.predict else contextlib.nullcontext():  # predict: its own
+        if i == 1:
+            usage = resource.getrusage(resource.RUSAGE_SELF)
+        with compact_heap() if i == 0 and compact_here else contextlib.nullcontext():
             run()
+    later = resource.getrusage(resource.RUSAGE_SELF) if args.runs > 1 else None
     done.set()
     sampler.join()
     info = libc.mallinfo2()
@@ -202,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         "precision": args.precision,
         "optimized": not args.no_optimize,
         "predict": args.predict,
-        "bound_heap": args.bound_heap or (args.predict and matcher.heap_bounded),
+        "heap_thresholds_mb": None if heap_bound() is None else [t >> 20 for t in heap_bound()],
         "onednn_fusion": not args.no_onednn_fusion,
         "size": [h, w],
         "threads": args.threads,
@@ -211,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
         "peak_in_use_mb": round(peak["in_use"] - in_use_base, 1),
         "in_use_after_mb": round((info.uordblks + info.hblkhd) / 2**20 - in_use_base, 1),
     }
+    if later is not None:
+        report["page_faults_per_later_run"] = round((later.ru_minflt - usage.ru_minflt) / (args.runs - 1))
+        report["system_ms_per_later_run"] = round(1000 * (later.ru_stime - usage.ru_stime) / (args.runs - 1), 1)
     if args.by_op:
         report["large_allocations"] = _large_allocations(run)
     print(json.dumps(report, indent=2))

@@ -154,15 +154,15 @@ def strict_fp32() -> None:
     torch.backends.cudnn.conv.fp32_precision = "ieee"
 
 
-HEAP_MMAP_THRESHOLD = 4 << 20
-"""Bytes from which :func:`bound_heap` has glibc map blocks on their own (returned to the system when freed)."""
-HEAP_TRIM_THRESHOLD = 64 << 20
-"""Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back."""
-HEAP_MMAP_THRESHOLD_ITERATIVE = 32 << 20
-"""The mmap threshold :func:`bound_heap_for_model` gives LAS2-H: glibc's largest adaptive one
-(what an unbounded process settles on), since H's iterations allocate many multi-megabyte blocks anew and mapping
-them from 4 MB up is slower. Bounded at it, H runs at its unbounded speed and :func:`compact_heap` packs its
-first call (the peak resident set sizes are in ``docs/deployment.md``)."""
+HEAP_MMAP_THRESHOLD = 32 << 20
+"""Bytes from which :func:`bound_heap` has glibc map blocks on their own (returned to the system when freed):
+glibc's largest adaptive threshold, fixed from the start. Every intermediate of a LAS2 inference at KITTI size
+below it is reused from the heap instead of being mapped and faulted in again on every call."""
+HEAP_TRIM_THRESHOLD = 128 << 20
+"""Free bytes at the heap's top above which :func:`bound_heap` has glibc give them back (LAS2-S/M/L)."""
+HEAP_TRIM_THRESHOLD_ITERATIVE = 512 << 20
+"""The trim threshold :func:`bound_heap_for_model` gives LAS2-H, whose iterations free several hundred MB at the
+heap's top on every call: with a lower one glibc returns them and faults them in again on the next call."""
 HEAP_COMPACT_MMAP_THRESHOLD = 256 << 10
 """Bytes from which :func:`compact_heap` has glibc map blocks on their own while it is active."""
 HEAP_POLICIES = ("bounded", "system")
@@ -170,7 +170,9 @@ HEAP_POLICIES = ("bounded", "system")
 (:func:`bound_heap_for_model`, and :func:`compact_heap` around its first call at each size) or ``system``
 (glibc's own, adaptive thresholds)."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
-_bounded_heap: tuple[Any, int] | None = None  # (mallopt, mmap threshold) once bound_heap() has set it
+_bounded_heap: tuple[Any, int, int] | None = (
+    None  # (mallopt, mmap threshold, trim threshold) once bound_heap() set them
+)
 _compact_lock = threading.Lock()
 _compact_depth = 0  # compact_heap blocks open now
 
@@ -180,14 +182,15 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     bytes are mapped on their own and go back to the system when freed, and free memory at the heap's top
     above ``trim_threshold`` is returned.
 
-    By default glibc raises its mmap threshold to the size of the largest block freed so far (up to 32 MB), so the
-    multi-megabyte intermediates of an inference land in the heap, which fragments and keeps its peak resident;
-    bounded, the peak is lower at the same latency, and lower again with :func:`compact_heap` around the first
-    call, which :class:`las2.StereoMatcher` adds in a bounded process (``docs/deployment.md`` has the figures).
-    For LAS2-H, whose iterations allocate many large blocks anew, the 4 MB threshold maps and faults them in again
-    on every call: bound it at
-    :data:`HEAP_MMAP_THRESHOLD_ITERATIVE`. Process-wide: call it once, early, in a process that runs inference
-    (:class:`las2.StereoMatcher` does for a LAS2 network on the CPU, :func:`bound_heap_for_model`).
+    By default glibc starts mapping blocks from 128 KB and raises that threshold to the size of each larger block
+    freed (up to 32 MB), and its trim threshold with it; the first inference's intermediates are mapped, then
+    land in a heap that fragments and keeps its peak resident. Fixed, and with :func:`compact_heap` around the
+    first call (which :class:`las2.StereoMatcher` adds in a bounded process), the lasting objects of the first
+    call pack at the bottom of the heap and later calls reuse the same blocks: a lower peak, flat over many
+    calls, and no page faults per call (``docs/deployment.md`` has the figures). A low mmap threshold keeps
+    the heap smaller still but maps, unmaps and faults in every intermediate above it on every call.
+    Process-wide: call it once, early, in a process that runs inference (:class:`las2.StereoMatcher` does for a
+    LAS2 network on the CPU, :func:`bound_heap_for_model`).
     Returns False and changes nothing where the C library is not glibc or the environment already sets allocator
     options (``MALLOC_*`` or a ``malloc`` entry in ``GLIBC_TUNABLES``): the user's settings win.
     """
@@ -208,32 +211,34 @@ def bound_heap(mmap_threshold: int = HEAP_MMAP_THRESHOLD, trim_threshold: int = 
     if not (mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold)) and mallopt(_M_TRIM_THRESHOLD, int(trim_threshold))):
         return False
     global _bounded_heap
-    _bounded_heap = (mallopt, int(mmap_threshold))
+    _bounded_heap = (mallopt, int(mmap_threshold), int(trim_threshold))
     return True
 
 
-def heap_mmap_threshold_for(model: Any) -> int:
-    """The glibc mmap threshold :func:`bound_heap_for_model` sets for ``model`` (bytes):
-    :data:`HEAP_MMAP_THRESHOLD`, or :data:`HEAP_MMAP_THRESHOLD_ITERATIVE` for LAS2-H (also inside wrappers)."""
+def heap_thresholds_for(model: Any) -> tuple[int, int]:
+    """(mmap threshold, trim threshold) in bytes that :func:`bound_heap_for_model` sets for ``model``:
+    :data:`HEAP_MMAP_THRESHOLD` and :data:`HEAP_TRIM_THRESHOLD`, or :data:`HEAP_TRIM_THRESHOLD_ITERATIVE` for
+    LAS2-H (also inside wrappers)."""
     from las2.models.records import is_iterative
 
-    return HEAP_MMAP_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_MMAP_THRESHOLD
+    trim = HEAP_TRIM_THRESHOLD_ITERATIVE if is_iterative(model) else HEAP_TRIM_THRESHOLD
+    return HEAP_MMAP_THRESHOLD, trim
 
 
 def bound_heap_for_model(model: Any) -> bool:
-    """:func:`bound_heap` at ``model``'s threshold (:func:`heap_mmap_threshold_for`) for a process that runs it on
+    """:func:`bound_heap` at ``model``'s thresholds (:func:`heap_thresholds_for`) for a process that runs it on
     the CPU. The bound is process-wide and never drops below one this process already set: after a LAS2-H
-    matcher, a LAS2-S matcher keeps H's higher threshold (S runs as fast with it). Returns whether the thresholds
-    are set (False where :func:`bound_heap` changes nothing)."""
-    threshold = heap_mmap_threshold_for(model)
+    matcher, a LAS2-S matcher keeps H's higher trim threshold. Returns whether the thresholds are set (False
+    where :func:`bound_heap` changes nothing)."""
+    mmap_threshold, trim_threshold = heap_thresholds_for(model)
     if _bounded_heap is not None:
-        threshold = max(threshold, _bounded_heap[1])
-    return bound_heap(mmap_threshold=threshold)
+        mmap_threshold, trim_threshold = max(mmap_threshold, _bounded_heap[1]), max(trim_threshold, _bounded_heap[2])
+    return bound_heap(mmap_threshold=mmap_threshold, trim_threshold=trim_threshold)
 
 
-def heap_bound() -> int | None:
-    """The mmap threshold (bytes) :func:`bound_heap` set in this process, or None where it set none."""
-    return None if _bounded_heap is None else _bounded_heap[1]
+def heap_bound() -> tuple[int, int] | None:
+    """(mmap threshold, trim threshold) in bytes that :func:`bound_heap` set in this process, or None."""
+    return None if _bounded_heap is None else _bounded_heap[1:]
 
 
 def check_heap_policy(heap: str) -> str:
@@ -264,7 +269,7 @@ def compact_heap(mmap_threshold: int = HEAP_COMPACT_MMAP_THRESHOLD) -> Iterator[
     if bounded is None:
         yield
         return
-    mallopt, bound = bounded
+    mallopt, bound = bounded[:2]
     with _compact_lock:  # overlapping blocks (nested, or in several threads): the bound returns after the last
         _compact_depth += 1
         mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), bound))

@@ -99,25 +99,24 @@ def _run_probe(body: str, flag: str, extra_env: dict[str, str] | None = None) ->
 
 @pytest.mark.skipif(not _glibc(), reason="bound_heap sets glibc allocator options; this C library is not glibc")
 def test_bound_heap_sets_glibc_thresholds_unless_the_environment_does():
-    """In a fresh interpreter, a 16 MB block is freed and allocated again. By default glibc has raised its mmap
-    threshold by then and serves the second block from the heap; after ``bound_heap()`` it is mapped on its own
-    (glibc's count of mapped bytes, ``mallinfo2().hblkhd``, grows by 16 MB). With MALLOC_* or a malloc
-    GLIBC_TUNABLES entry in the environment ``bound_heap`` changes nothing."""
+    """In a fresh interpreter glibc maps a 1 MB block on its own (its first mmap threshold is 128 KB); after
+    ``bound_heap()`` (32 MB) the block comes from the heap (glibc's count of mapped bytes, ``mallinfo2().hblkhd``,
+    does not grow). With MALLOC_* or a malloc GLIBC_TUNABLES entry in the environment ``bound_heap`` changes
+    nothing."""
     body = (
         "from las2.deploy.runtime import bound_heap\n"
         "ok = bound_heap() if sys.argv[1] == '1' else None\n"
-        "libc.free(libc.malloc(16 << 20))\n"
-        "print(ok, mapped(16 << 20))\n"
+        "print(ok, mapped(1 << 20))\n"
     )
-    assert _run_probe(body, "0") == ["None", "False"]  # glibc's default: the second block comes from the heap
-    assert _run_probe(body, "1") == ["True", "True"]  # bounded: mapped on its own (and returned when freed)
-    assert _run_probe(body, "1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "False"]  # the user's environment wins
+    assert _run_probe(body, "0") == ["None", "True"]  # glibc's default: mapped
+    assert _run_probe(body, "1") == ["True", "False"]  # bounded: from the heap, reused by the next call
+    assert _run_probe(body, "1", {"MALLOC_ARENA_MAX": "2"}) == ["False", "True"]  # the user's environment wins
     assert _run_probe(body, "1", {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
 
 
 @pytest.mark.skipif(not _glibc(), reason="compact_heap sets glibc allocator options; this C library is not glibc")
 def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
-    """In a fresh interpreter that called ``bound_heap()``, a 3 MB block (below the 4 MB bound) is mapped on its
+    """In a fresh interpreter that called ``bound_heap()``, a 3 MB block (below the 32 MB bound) is mapped on its
     own inside ``compact_heap()``, also after a nested block has ended, and comes from the heap after the outer
     block: the bound holds again. In a process that did not bound its heap, ``compact_heap`` leaves glibc's own
     (dynamic) threshold alone: raised to 16 MB by a freed block, it serves the 3 MB block from the heap inside
@@ -139,30 +138,34 @@ def test_compact_heap_maps_mid_size_blocks_only_inside_and_only_when_bounded():
 
 
 def test_stereo_matcher_bounds_the_heap_for_cpu_networks_unless_told_not_to(monkeypatch):
-    """A LAS2 network on the CPU bounds the heap by default: S/M/L at 4 MB, LAS2-H (slower with 4 MB) at glibc's
-    largest adaptive threshold, and a later S keeps a higher bound already set; ``heap="system"`` and SGBM leave
-    the allocator alone (and the first call is not compacted); an unknown policy is an input error."""
+    """A LAS2 network on the CPU bounds the heap by default: mmap threshold 32 MB, trim threshold 128 MB for
+    S/M/L and 512 MB for LAS2-H (whose iterations free more at the heap's top), and a later S keeps a higher
+    bound already set; ``heap="system"`` and SGBM leave the allocator alone (and the first call is not
+    compacted); an unknown policy is an input error."""
     import las2
     import las2.deploy.runtime as runtime
     from las2.errors import InputError
     from las2.inference.matchers import build_matcher
 
-    thresholds: list[int] = []
-    monkeypatch.setattr(runtime, "bound_heap", lambda mmap_threshold: thresholds.append(mmap_threshold) is None)
+    thresholds: list[tuple[int, int]] = []
+    monkeypatch.setattr(
+        runtime,
+        "bound_heap",
+        lambda mmap_threshold, trim_threshold: not thresholds.append((mmap_threshold, trim_threshold)),
+    )
     monkeypatch.setattr(runtime, "_bounded_heap", None)
     small = las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False)
     assert small.heap_bounded and small.heap == "bounded"
     assert las2.StereoMatcher("las2-h", weights=None, device="cpu", optimize=False).heap_bounded
-    assert thresholds == [runtime.HEAP_MMAP_THRESHOLD, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE]
-    assert runtime.HEAP_MMAP_THRESHOLD_ITERATIVE == 32 << 20
-    monkeypatch.setattr(runtime, "_bounded_heap", (None, runtime.HEAP_MMAP_THRESHOLD_ITERATIVE))  # as after H
+    assert thresholds == [(32 << 20, 128 << 20), (32 << 20, 512 << 20)]
+    monkeypatch.setattr(runtime, "_bounded_heap", (None, 32 << 20, 512 << 20))  # as after H
     assert las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False).heap_bounded
-    assert thresholds[-1] == runtime.HEAP_MMAP_THRESHOLD_ITERATIVE  # never lowered
+    assert thresholds[-1] == (32 << 20, 512 << 20)  # never lowered
     thresholds.clear()
     system = las2.StereoMatcher("las2-s", weights=None, device="cpu", optimize=False, heap="system")
     assert not system.heap_bounded and not getattr(build_matcher("sgbm", weights=None), "heap_bounded", False)
     assert thresholds == []
-    monkeypatch.setattr(runtime, "_bounded_heap", (None, runtime.HEAP_MMAP_THRESHOLD))
+    monkeypatch.setattr(runtime, "_bounded_heap", (None, runtime.HEAP_MMAP_THRESHOLD, runtime.HEAP_TRIM_THRESHOLD))
     assert system._first_call_heap((1, 3, 32, 64)).__class__.__name__ == "nullcontext"
     assert small._first_call_heap((1, 3, 32, 64)).__class__.__name__ != "nullcontext"
     with pytest.raises(InputError, match="heap must be one of"):
@@ -173,14 +176,14 @@ def test_stereo_matcher_bounds_the_heap_for_cpu_networks_unless_told_not_to(monk
 
 @pytest.mark.skipif(not _glibc(), reason="StereoMatcher bounds glibc's heap; this C library is not glibc")
 def test_a_plain_python_process_gets_the_bounded_heap_from_stereo_matcher():
-    """In a fresh interpreter, building ``StereoMatcher("las2-s")`` on the CPU is enough: a 16 MB block freed and
-    allocated again is then mapped on its own (returned to the system when freed), as under ``las2 predict`` on
-    a folder; with ``heap="system"`` glibc's adaptive threshold serves it from the heap."""
+    """In a fresh interpreter, building ``StereoMatcher("las2-s")`` on the CPU is enough to bound the heap at
+    the S/M/L thresholds, as under ``las2 predict`` on a folder (that ``bound_heap`` then takes effect in glibc
+    is the test above); with ``heap="system"`` nothing is set."""
     body = (
         "import las2\n"
+        "from las2.deploy.runtime import heap_bound\n"
         "matcher = las2.StereoMatcher('las2-s', weights=None, optimize=False, heap=sys.argv[1])\n"
-        "libc.free(libc.malloc(16 << 20))\n"
-        "print(matcher.heap_bounded, mapped(16 << 20))\n"
+        "print(matcher.heap_bounded, heap_bound())\n"
     )
-    assert _run_probe(body, "bounded") == ["True", "True"]
-    assert _run_probe(body, "system") == ["False", "False"]
+    assert _run_probe(body, "bounded") == ["True", f"({32 << 20},", f"{128 << 20})"]
+    assert _run_probe(body, "system") == ["False", "None"]
