@@ -4,7 +4,10 @@ Protocol: batch 1, fp32, 384×1248 (default), ``torch.set_num_threads(THREADS)``
 inputs (the cost does not depend on image content; ``--uint8``: as uint8 images, the form ``StereoMatcher`` and
 ``las2 predict`` pass 8-bit images in), random weights. Every variant is warmed up, then timed in
 ``--rounds`` rounds of ``--runs`` runs; the rounds interleave the variants so that background load hits all of
-them alike. Reported: the median of the per-round medians and the overall minimum (ms).
+them alike. Reported: the median of the per-round medians and the overall minimum (ms). ``--heap bounded`` runs
+the process with the heap ``StereoMatcher`` sets on the CPU (:func:`las2.deploy.runtime.bound_heap_for_model`, the
+warm-up compacted); the default, ``system``, keeps glibc's own thresholds, whose page faults on every call are
+part of the timings.
 
 Peak memory (``--memory``): for each model, a fresh Python process imports las2 (baseline RSS, torch not yet
 loaded), imports torch, builds the model (and the optimised copy, in place), runs inference twice and reports
@@ -14,6 +17,7 @@ Usage::
 
     python benchmarks/cpu_speed.py                      # S, M, L (and H when registered), all variants
     python benchmarks/cpu_speed.py --models s --rounds 5 --variants eager optimized onnxruntime
+    python benchmarks/cpu_speed.py --models s m h --variants optimized conv_floor --heap bounded
     python benchmarks/cpu_speed.py --memory --models s m
     python benchmarks/cpu_speed.py --memory --models s --weights las2/assets/las2_s.safetensors
 """
@@ -240,19 +244,33 @@ def conv_floor_runner(model: Any, height: int, width: int, dtype: Any) -> Callab
 
 
 def time_variants(
-    name: str, variants: list[str], height: int, width: int, threads: int, rounds: int, runs: int, warmup: int
+    name: str,
+    variants: list[str],
+    height: int,
+    width: int,
+    threads: int,
+    rounds: int,
+    runs: int,
+    warmup: int,
+    heap: str = "system",
 ) -> dict[str, dict[str, float]]:
+    import contextlib
+
     import torch
 
     import las2
+    from las2.deploy.runtime import bound_heap_for_model, compact_heap
 
     torch.set_num_threads(threads)
     model = las2.create_model(name)
+    if heap == "bounded" and not bound_heap_for_model(model):
+        raise SystemExit("--heap bounded changed nothing (not glibc, or MALLOC_*/GLIBC_TUNABLES set)")
     with tempfile.TemporaryDirectory() as tmp:
         runners = {v: build_runner(v, model, height, width, threads, Path(tmp)) for v in variants}
         for runner in runners.values():
-            for _ in range(warmup):
-                runner()
+            for i in range(warmup):
+                with compact_heap() if i == 0 else contextlib.nullcontext():  # a no-op unless bounded
+                    runner()
         times: dict[str, list[float]] = {v: [] for v in variants}
         medians: dict[str, list[float]] = {v: [] for v in variants}
         for _ in range(rounds):
@@ -339,6 +357,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="uint8 input images, as StereoMatcher and las2 predict pass 8-bit images (ONNX: their float copies)",
     )
+    parser.add_argument(
+        "--heap",
+        choices=("system", "bounded"),
+        default="system",
+        help="glibc's own allocator thresholds, or the heap StereoMatcher bounds on the CPU",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     parser.add_argument(
         "--weights", default="", help="--memory: load this checkpoint (give one model; default: random weights)"
@@ -376,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(
             f"CPU latency, batch 1, fp32, {args.height}x{args.width}, {args.threads} threads, "
-            f"{args.rounds} rounds x {args.runs} runs (ms: median of round medians / min)"
+            f"{args.rounds} rounds x {args.runs} runs, heap {args.heap} (ms: median of round medians / min)"
         )
         print("| model | variant | what | median | min | vs eager |")
         print("|---|---|---|---:|---:|---:|")
@@ -390,6 +414,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.rounds,
                 args.runs,
                 args.warmup,
+                args.heap,
             )
             results[name] = r
             ref = r.get("eager", {}).get("median_of_medians")
