@@ -213,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
 
     jobs = [(lp, rp, name) for (lp, rp), name in zip(pairs, names, strict=True)]
     first = _Prefetch(read, jobs[0]) if rig is None else None  # decoding releases the GIL: it overlaps the loading
-    # a bounded heap keeps memory flat over many pairs; for one it only costs page faults
+    # a bounded heap keeps memory flat over many pairs; for one, its compacted first call only costs time
     matcher = build_matcher(args, heap="bounded" if len(pairs) > 1 else "system")
     print(
         f"las2 predict: {len(pairs)} pair(s), model {getattr(matcher, 'model_name', 'onnx')}, "

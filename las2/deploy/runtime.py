@@ -170,9 +170,8 @@ HEAP_POLICIES = ("bounded", "system")
 (:func:`bound_heap_for_model`, and :func:`compact_heap` around its first call at each size) or ``system``
 (glibc's own, adaptive thresholds)."""
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
-_bounded_heap: tuple[Any, int, int] | None = (
-    None  # (mallopt, mmap threshold, trim threshold) once bound_heap() set them
-)
+# (mallopt, mmap threshold, trim threshold) once bound_heap() has set them
+_bounded_heap: tuple[Any, int, int] | None = None
 _compact_lock = threading.Lock()
 _compact_depth = 0  # compact_heap blocks open now
 

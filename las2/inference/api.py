@@ -57,13 +57,13 @@ class StereoMatcher(PairPipeline):
             where compiling fails, the model runs uncompiled after one
             :class:`las2.deploy.runtime.CompileFallbackWarning`. Not for the classical matcher.
         heap: what a LAS2 network on the CPU does with glibc's allocator. ``"bounded"`` (default): the process's
-            mmap threshold is fixed (:func:`las2.deploy.runtime.bound_heap_for_model`: intermediates from 4 MB
-            up, 32 MB for LAS2-H, are mapped on their own and returned when freed) and the first call at each
-            input size runs inside :func:`las2.deploy.runtime.compact_heap`, so resident memory stays flat over
-            many calls, as in ``las2 predict`` on a folder. Process-wide; it changes nothing where the
-            environment sets ``MALLOC_*`` or a ``malloc`` entry of ``GLIBC_TUNABLES`` (yours win), nor off
-            glibc. ``"system"``: glibc's own adaptive thresholds (a single call may be a little faster, at a
-            higher peak). Ignored on CUDA/MPS and by the classical matcher.
+            thresholds are fixed (:func:`las2.deploy.runtime.bound_heap_for_model`: blocks from 32 MB up mapped
+            on their own, the heap's free top returned above 128 MB, 512 MB for LAS2-H) and the first call at
+            each input size runs inside :func:`las2.deploy.runtime.compact_heap`, so resident memory stays flat
+            over many calls without page faults on each, as in ``las2 predict`` on a folder. Process-wide; it
+            changes nothing where the environment sets ``MALLOC_*`` or a ``malloc`` entry of ``GLIBC_TUNABLES``
+            (yours win), nor off glibc. ``"system"``: glibc's own adaptive thresholds (a single call may be a
+            little faster, at a higher peak). Ignored on CUDA/MPS and by the classical matcher.
 
     Thread safety: :meth:`predict` may be called from several threads on one matcher; image conversion and
     padding run concurrently, the model calls are serialised by a lock (the fast LAS2-H pass keeps per-pass

@@ -99,8 +99,8 @@ def store_cached_graph(model: str, weights: Path, write: Callable[[Path], None],
     from las2.atomic import atomic_write
 
     root = root or cache_root()
-    entry = CachedGraph(model, weights.name, weights_digest(weights), _version(), "")
-    entry = CachedGraph(**{**asdict(entry), "graph": f"{model}-{entry.weights_sha256}.onnx"})
+    digest = weights_digest(weights)
+    entry = CachedGraph(model, weights.name, digest, _version(), f"{model}-{digest}.onnx")
     graph = entry.path(root)
     graph.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(graph) as tmp:
