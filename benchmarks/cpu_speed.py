@@ -43,6 +43,7 @@ _OFF: dict[str, Any] = dict(
     channels_last=False,
     fast_correlation=None,
     fast_upsample=False,
+    phase_deconv=False,
     fast_h=False,
 )  # reuse_buffers stays on: it only matters together with gemm_blocks
 
@@ -82,6 +83,7 @@ _STEPS = (
     "fast_norm",
     "gemm_1x1",
     "fast_correlation",
+    "phase_deconv",
     "fast_upsample",
 )
 
@@ -97,6 +99,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "no_reuse_buffers": ("all but the reused GEMM workspace", {**_ALL, "reuse_buffers": False}),
     "no_gemm_1x1": ("all but gemm_1x1", {**_ALL, "gemm_1x1": False}),
     "no_fast_norm": ("all but fast_norm", {**_ALL, "fast_norm": False}),
+    "no_phase_deconv": ("all but phase_deconv", {**_ALL, "phase_deconv": False}),
     "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
     "no_fast_h": ("all but the LAS2-H fast pass (H: its own forward)", {**_ALL, "fast_h": False}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),

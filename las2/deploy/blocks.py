@@ -5,14 +5,16 @@ memory passes on the CPU. They hold copies of the weights (as buffers: they are 
 tensors in any memory format, fastest with ``torch.channels_last``: a channels-last B×C×H×W tensor is a
 row-major (B·H·W)×C matrix, so a 1×1 convolution is one GEMM on a view, without a copy.
 
-- :class:`GemmFasterNetBlock`: FasterNet block as two GEMMs: BatchNorm and bias folded into the first, GELU in
-  place, the residual accumulated by the second; temporaries in a reused :class:`Workspace`.
+- :class:`GemmFasterNetBlock`: FasterNet block as GEMMs: BatchNorm folded into the first layer, whose input is
+  never concatenated, GELU in place, the residual accumulated by the last; temporaries in a reused
+  :class:`Workspace`.
 - :class:`OneDNNFasterNetBlock`: the same block as two oneDNN inner products with the bias, GELU and residual
   fused into them (the bfloat16 fast path).
 - :class:`OneDNNStripAttention`: the aggregation's strip attention with its three branch sums and its gate
   fused into oneDNN primitives (the bfloat16 fast path).
 - :class:`ConvAct`: a convolution with its activation (ReLU, leaky ReLU, sigmoid, tanh) fused into one
   oneDNN primitive; :class:`ConvTransposeAct` the same for a transposed convolution.
+- :class:`PhaseConvTranspose`: a ×2 transposed convolution as one dense 2×2 convolution and an interleave.
 - :class:`GemmConv1x1`: any other 1×1 convolution as one GEMM.
 - :class:`ReplicatePadConv`: a replicate-padded convolution as pad + convolution, both channels-last.
 - :class:`FastInstanceNorm`: instance normalisation of channels-last maps (batch statistics for one image,
@@ -150,20 +152,9 @@ class Workspace:
             buffers[key] = buffer
         return buffer[: rows * cols].view(rows, cols)
 
-    def ones(self, rows: int, like: Tensor) -> Tensor:
-        """A rows×1 tensor of ones (kept, so it is filled once per size)."""
-        cache = self._local.__dict__.setdefault("ones", {})
-        key = (like.dtype, like.device)
-        ones = cache.get(key)
-        if ones is None or ones.shape[0] < rows:
-            ones = torch.ones(rows, 1, dtype=like.dtype, device=like.device)
-            cache[key] = ones
-        return ones[:rows]
-
     def clear(self) -> None:
         """Release this thread's buffers."""
         self._local.__dict__.pop("buffers", None)
-        self._local.__dict__.pop("ones", None)
 
     def __deepcopy__(self, memo: dict) -> Workspace:
         return Workspace()  # buffers are scratch: a copy starts empty
@@ -171,15 +162,17 @@ class Workspace:
 
 @register_part("fasternet_block", "gemm")
 class GemmFasterNetBlock(nn.Module):
-    """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1), computed as two GEMMs on the pixel matrix.
+    """y = x + W2 · GELU(W1 · cat[PConv(x₁), x₂] + b1), computed as GEMMs on the pixel matrix.
 
     Built from a trained ``las2.models.layers.FasterNetBlock`` (``spatial_mixing.partial_conv3`` then
-    ``mlp = [Conv1×1, BN, GELU, Conv1×1]``). The BatchNorm is folded into W1 and b1, and the bias rides in the
-    first GEMM as an extra input column of ones (no separate broadcast pass); GELU runs in place; the
-    residual is the accumulator of the second GEMM. With a :class:`Workspace`, a block whose hidden map has at
-    least ``min_workspace_elements`` elements runs its rows in chunks of about ``chunk_elements`` hidden
-    activations (None: all at once), each chunk's concatenated input and hidden activations in reused buffers.
-    Input and output B×dim×H×W (output channels-last). Exact up to float summation order (≈1e-6 relative).
+    ``mlp = [Conv1×1, BN, GELU, Conv1×1]``). The BatchNorm is folded into W1 and b1. W1 is split by its input
+    channels into W1ₘ (the PConv output) and W1ᵣ (the untouched channels x₂), so the concatenated input is
+    never built: hidden = b1 + x₂ · W1ᵣᵀ, then += PConv(x₁) · W1ₘᵀ, both GEMMs reading their operands where
+    they lie (x₂ is a column slice of the pixel matrix). GELU runs in place; the residual is the accumulator
+    of the last GEMM. With a :class:`Workspace`, a block whose hidden map has at least
+    ``min_workspace_elements`` elements runs its rows in chunks of about ``chunk_elements`` hidden activations
+    (None: all at once), each chunk's hidden activations in a reused buffer. Input and output B×dim×H×W
+    (output channels-last). Exact up to float summation order (≈1e-6 relative).
     """
 
     def __init__(
@@ -196,7 +189,10 @@ class GemmFasterNetBlock(nn.Module):
         self.workspace = workspace
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
         self.pconv.weight = nn.Parameter(pconv_weight, requires_grad=False)
-        self.register_buffer("w1_aug_t", torch.cat([w1.t(), bias[None]], dim=0).contiguous())  # (dim+1)×hidden
+        c = self.dim_conv
+        self.register_buffer("w1_mixed_t", w1[:, :c].t().contiguous())  # c × hidden
+        self.register_buffer("w1_rest_t", w1[:, c:].t().contiguous())  # (dim − c) × hidden
+        self.register_buffer("b1", bias.contiguous())  # hidden
         self.register_buffer("w2_t", w2.t().contiguous())  # hidden × dim
 
     def forward(self, x: Tensor) -> Tensor:
@@ -205,25 +201,23 @@ class GemmFasterNetBlock(nn.Module):
         n = b * h * w
         rows = as_rows(x)
         mixed = as_rows(self.pconv(x[:, :c]))
-        hidden_dim = self.w1_aug_t.shape[1]
-        step = chunk_rows(n, hidden_dim, self.chunk_elements)
-        plain = (
-            self.workspace is None
-            or n * hidden_dim < self.min_workspace_elements
-            or x.dtype != self.w1_aug_t.dtype
-            or torch.is_autocast_enabled(x.device.type)
-        )
-        if plain:
-            ones = rows.new_ones(n, 1)
-            hidden = torch.mm(torch.cat([mixed, rows[:, c:], ones], dim=1), self.w1_aug_t.to(x.dtype))
-            return from_rows(torch.addmm(rows, F.gelu(hidden), self.w2_t.to(x.dtype)), b, h, w)
+        if x.dtype != self.b1.dtype or torch.is_autocast_enabled(x.device.type) or torch.is_grad_enabled():
+            # out of place, in the input's dtype (autocast casts each GEMM itself)
+            w1_mixed, w1_rest, b1, w2 = (t.to(x.dtype) for t in (self.w1_mixed_t, self.w1_rest_t, self.b1, self.w2_t))
+            hidden = torch.addmm(b1, rows[:, c:], w1_rest) + torch.mm(mixed, w1_mixed)
+            return from_rows(torch.addmm(rows, F.gelu(hidden), w2), b, h, w)
+        hidden_dim = self.b1.shape[0]
+        chunked = self.workspace is not None and n * hidden_dim >= self.min_workspace_elements
+        step = chunk_rows(n, hidden_dim, self.chunk_elements) if chunked else n
         out = torch.empty_like(rows)
         for start in range(0, n, step):
             stop = min(n, start + step)
-            inputs = self.workspace.get("inputs", stop - start, d + 1, x)
-            torch.cat([mixed[start:stop], rows[start:stop, c:], self.workspace.ones(stop - start, x)], 1, out=inputs)
-            hidden = self.workspace.get("hidden", stop - start, hidden_dim, x)
-            torch.mm(inputs, self.w1_aug_t, out=hidden)
+            if chunked:
+                hidden = self.workspace.get("hidden", stop - start, hidden_dim, x)
+                torch.addmm(self.b1, rows[start:stop, c:], self.w1_rest_t, out=hidden)
+            else:
+                hidden = torch.addmm(self.b1, rows[start:stop, c:], self.w1_rest_t)
+            hidden.addmm_(mixed[start:stop], self.w1_mixed_t)
             torch.ops.aten.gelu_(hidden)
             torch.addmm(rows[start:stop], hidden, self.w2_t, out=out[start:stop])
         return from_rows(out, b, h, w)
@@ -524,6 +518,65 @@ class ConvTransposeAct(_BlockedWeightConv):
             x, weight, bias, self.stride, self.padding, self.output_padding, self.groups, self.dilation
         )
         return _ACTIVATIONS[self.act](y, *self.scalars)
+
+
+def is_phase_decomposable(conv: nn.Module) -> bool:
+    """True for a plain ``nn.ConvTranspose2d`` with kernel 4, stride 2, padding 1 (the ×2 upsampling form), no
+    output padding, dilation or groups, zero padding: the form :class:`PhaseConvTranspose` computes."""
+    return (
+        type(conv) is nn.ConvTranspose2d
+        and tuple(conv.kernel_size) == (4, 4)
+        and tuple(conv.stride) == (2, 2)
+        and tuple(conv.padding) == (1, 1)
+        and tuple(conv.output_padding) == (0, 0)
+        and tuple(conv.dilation) == (1, 1)
+        and conv.groups == 1
+        and conv.padding_mode == "zeros"
+    )
+
+
+class PhaseConvTranspose(nn.Module):
+    """A 4×4, stride-2, padding-1 transposed convolution as one 2×2 convolution with four times the output
+    channels, then an interleave of its four output phases.
+
+    Output pixel (2i − 1 + p, 2j − 1 + q), p, q ∈ {0, 1}, depends on the 2×2 input window whose top-left pixel
+    is (i − 1, j − 1): each window of the once-padded input yields one 2×2 block of outputs. So a 2×2
+    convolution (padding 1) with output channels (p, q, c) computes every output with the transposed
+    convolution's own multiply-adds, on a dense shape oneDNN runs at full rate, and four strided copies put
+    the phases in place (dropping the outermost half-blocks). Worth it where the transposed convolution has
+    few output channels (oneDNN's deconvolution is slow there, e.g. the 9 upsampling logits of the context
+    head). Built from a trained ``nn.ConvTranspose2d`` (see :func:`is_phase_decomposable`). Input B×C_in×h×w,
+    output B×C_out×2h×2w in the input's memory format. Same function up to float summation order.
+    """
+
+    def __init__(self, conv: nn.ConvTranspose2d) -> None:
+        super().__init__()
+        if not is_phase_decomposable(conv):
+            raise ValueError("PhaseConvTranspose needs a ConvTranspose2d(kernel 4, stride 2, padding 1), one group")
+        weight = conv.weight.detach()  # C_in × C_out × 4 × 4
+        self.out_channels = int(weight.shape[1])
+        # the window's tap (a, b) reaches output phase (p, q) through kernel tap (2 + p − 2a, 2 + q − 2b)
+        taps = torch.arange(2)
+        rows = (2 + taps[:, None] - 2 * taps[None, :]).tolist()  # rows[p][a]
+        phases = [weight[:, :, rows[p]][:, :, :, rows[q]] for p in range(2) for q in range(2)]  # C_in×C_out×2×2
+        stacked = torch.stack(phases).permute(0, 2, 1, 3, 4).reshape(4 * self.out_channels, -1, 2, 2)
+        self.register_buffer("weight", stacked.contiguous())  # 4·C_out × C_in × 2 × 2, channel (p, q, c)
+        bias = None if conv.bias is None else conv.bias.detach().repeat(4)
+        self.register_buffer("bias", bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, _, h, w = x.shape
+        c = self.out_channels
+        bias = None if self.bias is None else self.bias.to(x.dtype)
+        windows = F.conv2d(x, self.weight.to(x.dtype), bias, padding=1).unflatten(1, (2, 2, c))  # B×2×2×C×(h+1)×(w+1)
+        channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        layout = torch.channels_last if channels_last else torch.contiguous_format
+        out = torch.empty(b, c, 2 * h, 2 * w, dtype=windows.dtype, device=x.device, memory_format=layout)
+        out[:, :, 0::2, 0::2] = windows[:, 1, 1, :, :h, :w]
+        out[:, :, 0::2, 1::2] = windows[:, 1, 0, :, :h, 1:]
+        out[:, :, 1::2, 0::2] = windows[:, 0, 1, :, 1:, :w]
+        out[:, :, 1::2, 1::2] = windows[:, 0, 0, :, 1:, 1:]
+        return out
 
 
 class GemmConv1x1(nn.Module):

@@ -26,6 +26,10 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
   replicate-padded ones an explicit pad + convolution (:class:`las2.deploy.blocks.ReplicatePadConv`);
+- ``phase_deconv`` (fp32): ×2 transposed convolutions (kernel 4, stride 2, padding 1) with fewer than
+  :data:`PHASE_DECONV_MAX_CHANNELS` output channels, such as the 9 upsampling logits of the context heads,
+  become :class:`las2.deploy.blocks.PhaseConvTranspose` (one dense 2×2 convolution and an interleave of its
+  four output phases: oneDNN's deconvolution is slow for so few output channels);
 - ``channels_last``: weights and activations in ``torch.channels_last`` memory format;
 - ``fast_correlation`` / ``fast_upsample`` (S/M/L components): the cost volume
   (:class:`las2.models.cost_volume.Correlation`) and the final softmax + context upsampling (the
@@ -63,8 +67,10 @@ from las2.deploy.blocks import (
     FastInstanceNorm,
     GemmConv1x1,
     OneDNNImageNormalizer,
+    PhaseConvTranspose,
     ReplicatePadConv,
     Workspace,
+    is_phase_decomposable,
     is_pointwise,
     onednn_fusion_available,
     onednn_normalize_available,
@@ -89,6 +95,7 @@ class InferenceOptions:
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
+    phase_deconv: bool = True  # fp32: ×2 transposed convolutions with few outputs as a 2×2 convolution + interleave
     fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
     onednn_fusion: bool = True  # bf16: oneDNN fused epilogues (FasterNet blocks, strip attention, conv + act)
@@ -100,6 +107,10 @@ class InferenceOptions:
 
 
 FAST_CORRELATIONS = ("band", "inplace", "gather")  # las2.models.cost_volume.Correlation methods
+
+PHASE_DECONV_MAX_CHANNELS = 16
+"""``phase_deconv`` rewrites transposed convolutions with fewer output channels than this; at 16 and more,
+oneDNN's own deconvolution is as fast as the 2×2 convolution plus its interleave."""
 
 
 class GenericOptimizationWarning(UserWarning):
@@ -217,6 +228,7 @@ def pack_convolutions(model: nn.Module) -> int:
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
     counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
+    counts["phase_deconvs"] = 0
     counts["onednn_blocks"] = 0
     block = block_parts(options)["fasternet_block"]
     if block != "reference":
@@ -234,6 +246,12 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
             model,
             lambda m: type(m) is nn.Conv2d and m.padding_mode == "replicate" and not isinstance(m.padding, str),
             ReplicatePadConv,
+        )
+    if options.phase_deconv and options.precision == "fp32":
+        counts["phase_deconvs"] = _replace_modules(
+            model,
+            lambda m: is_phase_decomposable(m) and m.out_channels < PHASE_DECONV_MAX_CHANNELS,
+            PhaseConvTranspose,
         )
     for p in model.parameters():
         p.requires_grad_(False)
@@ -325,6 +343,7 @@ EXPORT_OPTIONS = InferenceOptions(
     fast_upsample=False,
     graph_ops=True,
     reuse_buffers=False,
+    phase_deconv=False,
 )
 """Options of the graph that :func:`las2.deploy.onnx.export_onnx` exports for S/M/L: the one model with BatchNorm
 folded, plain convolutions (runtimes fuse and lay them out themselves) and its export components: the MatMul +

@@ -21,6 +21,7 @@ from las2.deploy.blocks import (
     OneDNNFasterNetBlock,
     OneDNNImageNormalizer,
     OneDNNStripAttention,
+    PhaseConvTranspose,
     Workspace,
     fused_conv_available,
     onednn_fusion_available,
@@ -52,6 +53,23 @@ def test_gemm_fasternet_block_matches_block(dim, ratio, channels_last, workspace
         with torch.inference_mode():
             out = fast(xin)
         torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["grad", "autocast"])
+def test_gemm_fasternet_block_out_of_place_paths(mode, randomize_bn):
+    # with gradients, or under autocast, the block runs out of place (autocast casting each GEMM)
+    torch.manual_seed(0)
+    block = randomize_bn(FasterNetBlock(40, 2.0)).eval()
+    fast = GemmFasterNetBlock(block, Workspace(), min_workspace_elements=0, chunk_elements=64)
+    x = torch.randn(1, 40, 6, 10).contiguous(memory_format=CL)
+    expected = block(x)
+    if mode == "grad":
+        torch.testing.assert_close(fast(x), expected, rtol=1e-5, atol=1e-5)
+    else:
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+            out = fast(x)
+        assert out.dtype == torch.bfloat16
+        torch.testing.assert_close(out.float(), expected, rtol=0.05, atol=0.05)
 
 
 def test_gemm_block_runs_large_maps_in_workspace_chunks(randomize_bn):
@@ -326,6 +344,54 @@ def test_fuse_transposed_convs_keeps_the_function():
     assert model.up[0].act == "leaky_relu" and model.up[0].scalars == [0.2]
     assert model.mid[0].act == "none" and isinstance(model.mid[1], nn.BatchNorm2d)
     assert isinstance(model.last, ConvTransposeAct) and model.last.act == "none"
+
+
+@pytest.mark.parametrize("cin,cout,bias", [(16, 9, False), (32, 9, True), (5, 15, True)])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_phase_conv_transpose_matches_conv_transpose(cin, cout, bias, channels_last):
+    torch.manual_seed(0)
+    conv = nn.ConvTranspose2d(cin, cout, 4, 2, 1, bias=bias)
+    module = PhaseConvTranspose(conv)
+    assert module.weight.shape == (4 * cout, cin, 2, 2)
+    for shape in [(2, cin, 7, 11), (1, cin, 1, 1)]:
+        x = torch.randn(shape)
+        if channels_last:
+            x = x.contiguous(memory_format=CL)
+        with torch.inference_mode():
+            out = module(x)
+        torch.testing.assert_close(out, conv(x), atol=1e-5, rtol=1e-5)
+        assert out.is_contiguous(memory_format=CL if channels_last and shape[-1] > 1 else torch.contiguous_format)
+
+
+@pytest.mark.parametrize(
+    "conv",
+    [
+        nn.ConvTranspose2d(8, 4, 3, 2, 1, output_padding=1),
+        nn.ConvTranspose2d(8, 4, 4, 1, 1),
+        nn.ConvTranspose2d(8, 4, 4, 2, 1, groups=2),
+        nn.Conv2d(8, 4, 4, 2, 1),
+    ],
+    ids=["kernel-3", "stride-1", "groups", "not-transposed"],
+)
+def test_phase_conv_transpose_rejects_other_geometries(conv):
+    with pytest.raises(ValueError, match="kernel 4, stride 2"):
+        PhaseConvTranspose(conv)
+
+
+@pytest.mark.parametrize(
+    "options,replaced",
+    [
+        (InferenceOptions(), 1),
+        (InferenceOptions(phase_deconv=False), 0),
+        (InferenceOptions(precision="bf16"), 0),
+    ],
+    ids=["default", "off", "bf16"],
+)
+def test_phase_deconv_replaces_few_channel_upsampling_only(options, replaced, model_s):
+    fast = optimize_for_inference(model_s, options)
+    phases = [name for name, m in fast.model.named_modules() if isinstance(m, PhaseConvTranspose)]
+    assert fast.counts["phase_deconvs"] == replaced
+    assert phases == (["refine_3.block.0"] if replaced else [])  # the 16 → 9 logits; 16-channel ones stay
 
 
 @pytest.mark.parametrize("precision,onednn", [("bf16", True), ("bf16", False), ("fp32", True)])
