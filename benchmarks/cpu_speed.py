@@ -97,6 +97,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "optimized_nchw": ("all but channels_last", {**_ALL, "channels_last": False}),
     "no_gemm_blocks": ("all but gemm_blocks", {**_ALL, "gemm_blocks": False}),
     "no_reuse_buffers": ("all but the reused GEMM workspace", {**_ALL, "reuse_buffers": False}),
+    "no_inplace_residual": ("all but the in-place residual sums", {**_ALL, "inplace_residual": False}),
     "no_gemm_1x1": ("all but gemm_1x1", {**_ALL, "gemm_1x1": False}),
     "no_fast_norm": ("all but fast_norm", {**_ALL, "fast_norm": False}),
     "no_phase_deconv": ("all but phase_deconv", {**_ALL, "phase_deconv": False}),

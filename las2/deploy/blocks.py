@@ -171,8 +171,11 @@ class GemmFasterNetBlock(nn.Module):
     they lie (x₂ is a column slice of the pixel matrix). GELU runs in place; the residual is the accumulator
     of the last GEMM. With a :class:`Workspace`, a block whose hidden map has at least
     ``min_workspace_elements`` elements runs its rows in chunks of about ``chunk_elements`` hidden activations
-    (None: all at once), each chunk's hidden activations in a reused buffer. Input and output B×dim×H×W
-    (output channels-last). Exact up to float summation order (≈1e-6 relative).
+    (None: all at once), each chunk's hidden activations in a reused buffer. With ``overwrite_input`` the
+    residual sum is written into the input's own memory (the block returns that tensor; no copy of x into a
+    new output): only for an input that nothing else reads afterwards (see
+    ``las2.deploy.inference.mark_input_overwrites``). Input and output B×dim×H×W (output channels-last).
+    Exact up to float summation order (≈1e-6 relative).
     """
 
     def __init__(
@@ -181,10 +184,12 @@ class GemmFasterNetBlock(nn.Module):
         workspace: Workspace | None = None,
         min_workspace_elements: int = WORKSPACE_MIN_ELEMENTS,
         chunk_elements: int | None = HIDDEN_CHUNK_ELEMENTS,
+        overwrite_input: bool = False,
     ) -> None:
         super().__init__()
         self.min_workspace_elements = int(min_workspace_elements)
         self.chunk_elements = chunk_elements
+        self.overwrite_input = bool(overwrite_input)
         pconv_weight, w1, bias, w2, self.dim_conv = fasternet_weights(block)
         self.workspace = workspace
         self.pconv = nn.Conv2d(self.dim_conv, self.dim_conv, 3, 1, 1, bias=False)
@@ -209,7 +214,8 @@ class GemmFasterNetBlock(nn.Module):
         hidden_dim = self.b1.shape[0]
         chunked = self.workspace is not None and n * hidden_dim >= self.min_workspace_elements
         step = chunk_rows(n, hidden_dim, self.chunk_elements) if chunked else n
-        out = torch.empty_like(rows)
+        # each chunk reads its rows of x₂ (first GEMM) before its rows of the output are written (last GEMM)
+        out = rows if self.overwrite_input else torch.empty_like(rows)
         for start in range(0, n, step):
             stop = min(n, start + step)
             if chunked:
@@ -219,7 +225,7 @@ class GemmFasterNetBlock(nn.Module):
                 hidden = torch.addmm(self.b1, rows[start:stop, c:], self.w1_rest_t)
             hidden.addmm_(mixed[start:stop], self.w1_mixed_t)
             torch.ops.aten.gelu_(hidden)
-            torch.addmm(rows[start:stop], hidden, self.w2_t, out=out[start:stop])
+            torch.addmm(rows[start:stop], hidden, self.w2_t, out=out[start:stop])  # in place: no copy
         return from_rows(out, b, h, w)
 
 

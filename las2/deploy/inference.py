@@ -13,7 +13,8 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
 
 - ``gemm_blocks``: every FasterNet block becomes a :class:`las2.deploy.blocks.GemmFasterNetBlock` (BN folded,
   bias inside the GEMM, GELU in place, residual inside the GEMM), sharing one scratch
-  :class:`las2.deploy.blocks.Workspace` (``reuse_buffers``);
+  :class:`las2.deploy.blocks.Workspace` (``reuse_buffers``); blocks whose input is a temporary that
+  nothing else reads write their output into it (``inplace_residual``, :func:`mark_input_overwrites`);
 - ``onednn_fusion`` (with ``precision="bf16"``, where torch has oneDNN): the FasterNet blocks become
   :class:`las2.deploy.blocks.OneDNNFasterNetBlock` instead (two oneDNN inner products with bias, GELU and
   residual fused), the aggregation's strip attentions :class:`las2.deploy.blocks.OneDNNStripAttention`
@@ -94,6 +95,7 @@ class InferenceOptions:
     graph_ops: bool = False  # export-friendly regression/softmax/upsampling (no Python loops, explicit softmax)
     batch_views: bool = False  # S/M/L: run the feature net once on both views stacked as a batch of 2B
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
+    inplace_residual: bool = True  # GEMM blocks whose input is a temporary write their residual sum into it
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
     phase_deconv: bool = True  # fp32: ×2 transposed convolutions with few outputs as a 2×2 convolution + interleave
     fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
@@ -225,10 +227,55 @@ def pack_convolutions(model: nn.Module) -> int:
     return _replace_modules(model, lambda m: type(m) is nn.Conv2d and _is_zero_padded(m), ConvAct)
 
 
+def mark_input_overwrites(model: nn.Module) -> int:
+    """Let every :class:`las2.deploy.blocks.GemmFasterNetBlock` of ``model`` whose input is provably a
+    temporary that nothing reads after it write its output into that input (``overwrite_input``). In place;
+    returns the number marked.
+
+    A block's input is such a temporary when the container that calls it made it just before and drops it
+    (the structure of the container's forward, not the data, decides):
+
+    - in an ``nn.Sequential``, the output of the module before it when that module is a FasterNet block or
+      an aggregation block (:class:`las2.models.layers.FasterNetResidual`), which return a tensor of their
+      own (or one they took over the same way);
+    - in a ``FasterNetResidual`` with a projection, the projection's output (``block(proj(x))``);
+    - in a backbone stage (:class:`las2.models.backbone.FasterNetStage`) with a downsampling layer, the first
+      block's input (``blocks(downsample(x))``).
+
+    A block reached any other way (first in its ``nn.Sequential``, after an identity, or called directly)
+    keeps writing a new output, so callers that still read their tensor are never affected.
+    """
+    from las2.deploy.blocks import GemmFasterNetBlock
+    from las2.models.backbone import FasterNetStage
+    from las2.models.layers import FasterNetBlock, FasterNetResidual
+
+    owners = (GemmFasterNetBlock, FasterNetBlock, FasterNetResidual)
+    marked: set[int] = set()
+
+    def mark(module: nn.Module) -> None:
+        if isinstance(module, FasterNetResidual) and isinstance(module.proj, nn.Identity):
+            module = module.block  # block(x): the block's input is the residual module's input
+        if isinstance(module, GemmFasterNetBlock):
+            module.overwrite_input = True
+            marked.add(id(module))
+
+    for module in model.modules():
+        if isinstance(module, nn.Sequential):
+            children = list(module)
+            for before, child in zip(children, children[1:], strict=False):
+                if isinstance(before, owners):
+                    mark(child)
+        elif isinstance(module, FasterNetResidual) and not isinstance(module.proj, nn.Identity):
+            mark(module.block)
+        elif isinstance(module, FasterNetStage) and not isinstance(module.downsample, nn.Identity):
+            mark(module.blocks[0])
+    return len(marked)
+
+
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
     counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
-    counts["phase_deconvs"] = 0
+    counts["phase_deconvs"] = counts["inplace_blocks"] = 0
     counts["onednn_blocks"] = 0
     block = block_parts(options)["fasternet_block"]
     if block != "reference":
@@ -236,6 +283,8 @@ def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, 
         counts[f"{block}_blocks"] = _replace_modules(
             model, _is_fasternet_block, lambda module: build_part("fasternet_block", block, module, **arguments)
         )
+        if block == "gemm" and options.inplace_residual:
+            counts["inplace_blocks"] = mark_input_overwrites(model)
     if options.fold_bn:
         counts["folded_bn"] = fold_batchnorm(model)
     if options.fast_norm:

@@ -61,10 +61,14 @@ def normalize_image(image: Tensor, mean: Tensor, std: Tensor, dtype: torch.dtype
     shift = -mean.float() / std.float()
     pixels = image.float()
     # (addcmul reading uint8 directly converts element by element: 2-3× slower than the float copy)
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    if dtype == torch.float32:  # written once, in the requested layout
+        copied = pixels is not image and pixels.is_contiguous(memory_format=layout)
+        return torch.addcmul(
+            shift, pixels, scale, out=pixels if copied else torch.empty_like(pixels, memory_format=layout)
+        )
     out = torch.addcmul(shift, pixels, scale, out=pixels if pixels is not image else None)
-    if channels_last:
-        return out.to(dtype, memory_format=torch.channels_last)
-    return out.to(dtype)
+    return out.to(dtype, memory_format=layout)
 
 
 class ImageNormalizer(nn.Module):

@@ -448,3 +448,57 @@ def test_onednn_normalizer_matches_the_fused_normalizer(rounded_statistics):
         assert torch.equal(module(image), normalize_image(image, mean, std, torch.float32, False))  # float32
     module.output_dtype = torch.bfloat16
     assert torch.equal(module(image), normalizer(image))  # gradients enabled: the normaliser's path
+
+
+def _gemm_blocks(module: nn.Module) -> nn.Module:
+    from las2.deploy.inference import _is_fasternet_block, _replace_modules
+
+    _replace_modules(module, _is_fasternet_block, lambda b: GemmFasterNetBlock(b, Workspace(), chunk_elements=64))
+    return module
+
+
+def test_gemm_block_overwriting_its_input_returns_that_memory(randomize_bn):
+    torch.manual_seed(0)
+    block = randomize_bn(FasterNetBlock(16, 2.0)).eval()
+    fast = GemmFasterNetBlock(block, Workspace(), min_workspace_elements=0, chunk_elements=64, overwrite_input=True)
+    x = torch.randn(1, 16, 6, 10)
+    expected = block(x)
+    with torch.inference_mode():
+        for layout in (torch.contiguous_format, CL):
+            temporary = x.clone(memory_format=layout)
+            out = fast(temporary)
+            torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+            assert out.data_ptr() == temporary.data_ptr()  # the residual sum was written into the input
+            torch.testing.assert_close(temporary, out)
+
+
+def test_mark_input_overwrites_only_marks_temporaries(randomize_bn):
+    from las2.deploy.inference import mark_input_overwrites
+    from las2.models.backbone import FasterNetStage
+    from las2.models.layers import FasterNetResidual
+
+    torch.manual_seed(0)
+    model = nn.ModuleDict(
+        {
+            "chain": nn.Sequential(*[FasterNetBlock(16, 2.0) for _ in range(3)]),
+            "projected": FasterNetResidual(8, 16, stride=2, mlp_ratio=2.0),
+            "bare": FasterNetResidual(16, 16, mlp_ratio=2.0),
+            "stage": FasterNetStage(8, 16, 2, 2.0, downsample=True),
+            "first_stage": FasterNetStage(16, 16, 2, 2.0, downsample=False),
+            "after_identity": nn.Sequential(nn.Identity(), FasterNetBlock(16, 2.0)),
+        }
+    )
+    randomize_bn(model).eval()
+    inputs = {"chain": 16, "projected": 8, "bare": 16, "stage": 8, "first_stage": 16, "after_identity": 16}
+    x = {name: torch.randn(1, ch, 8, 12).contiguous(memory_format=CL) for name, ch in inputs.items()}
+    expected = {name: model[name](x[name]) for name in inputs}
+    fast = _gemm_blocks(copy.deepcopy(model))
+    assert mark_input_overwrites(fast) == 6
+    marked = {name for name, m in fast.named_modules() if isinstance(m, GemmFasterNetBlock) and m.overwrite_input}
+    expected_marks = {"chain.1", "chain.2", "projected.block", "stage.blocks.0", "stage.blocks.1"}
+    assert marked == expected_marks | {"first_stage.blocks.1"}
+    with torch.inference_mode():
+        for name in inputs:
+            kept = x[name].clone()
+            torch.testing.assert_close(fast[name](x[name]), expected[name], rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(x[name], kept)  # the caller's tensor is never written

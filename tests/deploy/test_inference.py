@@ -149,6 +149,18 @@ def test_block_slots_are_filled_by_name_from_the_options(model_s):
     assert sum(isinstance(m, StripAttention) for m in fast.modules()) == 3
 
 
+def test_inplace_residual_changes_no_value(model_s):
+    """Blocks that write into their temporary input give bit-identical outputs, also with the features kept."""
+    torch.manual_seed(1)
+    left, right = torch.rand(1, 3, 64, 128) * 255, torch.rand(1, 3, 64, 128) * 255
+    fast = optimize_for_inference(model_s)
+    copying = optimize_for_inference(model_s, inplace_residual=False)
+    assert fast.counts["inplace_blocks"] == 16 and copying.counts["inplace_blocks"] == 0
+    assert torch.equal(fast(left, right), copying(left, right))
+    for a, b in zip(fast.infer(left, right), copying.infer(left, right), strict=True):
+        assert torch.equal(a, b)
+
+
 def test_architecture_without_components_gets_generic_transforms_and_one_warning():
     """A third architecture: --optimize gives the generic module transforms and one clear warning."""
     import warnings
