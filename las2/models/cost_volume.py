@@ -8,7 +8,8 @@ names one of four implementations of the same volume, registered in the part slo
 (:mod:`las2.models.parts`; equal up to float summation order, checked in ``tests/models/test_cost_volume.py``):
 
 - ``"reference"``: :func:`correlation_volume` (the model's own; differentiable, fused backward in training);
-- ``"band"``: :func:`correlation_band`, per-row GEMMs and one strided read of the D-wide band (fastest on CPU);
+- ``"band"``: :func:`correlation_band`, batched GEMMs over tiles of columns and one strided read of the D-wide band
+  (fastest on CPU);
 - ``"inplace"``: :func:`correlation_inplace`, the shifted products written into a preallocated volume;
 - ``"gather"``: :func:`correlation_gather`, one MatMul + Gather, loop-free (the ONNX export's).
 """
@@ -176,37 +177,38 @@ def correlation_inplace(left: Tensor, right: Tensor, num_disp: int = 48) -> Tens
     return volume
 
 
-def correlation_band(left: Tensor, right: Tensor, num_disp: int = 48, rows_per_chunk: int = 8) -> Tensor:
-    """Same volume as :func:`correlation_volume`, from per-row GEMMs, returned in channels-last layout.
+def correlation_band(left: Tensor, right: Tensor, num_disp: int = 48, columns_per_tile: int = 48) -> Tensor:
+    """Same volume as :func:`correlation_volume`, from batched GEMMs over tiles of columns, returned in
+    channels-last layout.
 
-    For every image row y, P_y = L_y · R̃_yᵀ with L_y the w×C left pixels and R̃_y the right pixels (scaled by
-    1/C) preceded by D zero rows, so P_y[x, x − d + D] = C[d, y, x] and the zero rows supply the x < d zeros.
-    The D-wide band of each row is then read with one strided view (no per-disparity loop) and copied, in
-    reversed d order, into a B×h×w×D buffer: the channels-last memory of the B×D×h×w volume that the
-    aggregation consumes. Rows go ``rows_per_chunk`` at a time so the w×(w+D) products stay small (all rows at
-    once would need B·h·w·(w+D) floats, 42 MB at 1248 px). Costs (w + D)/D times the multiply-adds of the
-    direct form, at GEMM speed.
+    For a tile of T left pixels x₀ ≤ x < x₀ + T of every image row y, P = L · R̃ᵀ with L the T×C left pixels and
+    R̃ the T + D right pixels x₀ − D ≤ x′ < x₀ + T (scaled by 1/C; the D zero rows before the image supply the
+    x < d zeros), so P[x − x₀, x − d − x₀ + D] = C[d, y, x]. The D-wide band of P is read with one strided view
+    (no per-disparity loop) and copied, in reversed d order, into a B×h×w×D buffer: the channels-last memory of
+    the B×D×h×w volume that the aggregation consumes. One batched GEMM per tile covers all rows; it costs
+    (T + D)/T times the multiply-adds of the direct form, at GEMM speed (whole rows, T = w, would cost
+    (w + D)/D times).
 
     Args:
         left, right: B×C×h×w features (channels-last input avoids transpose copies).
         num_disp: D.
-        rows_per_chunk: image rows per batched GEMM.
+        columns_per_tile: T, left pixels per tile.
     Returns:
         B×D×h×w volume (a channels-last tensor).
     """
     b, c, h, w = left.shape
     d = num_disp
-    wide = w + d
     rows_l = left.permute(0, 2, 3, 1).reshape(b * h, w, c)
     rows_r = right.permute(0, 2, 3, 1).reshape(b * h, w, c)
     padded_r = torch.cat([rows_r.new_zeros(b * h, d, c), rows_r * (1.0 / c)], dim=1)  # (B·h)×(D+w)×C
     volume = left.new_empty(b * h, w, d)
-    for r0 in range(0, b * h, rows_per_chunk):
-        r1 = min(b * h, r0 + rows_per_chunk)
-        products = torch.bmm(rows_l[r0:r1], padded_r[r0:r1].transpose(1, 2))  # n×w×(w+D), contiguous
-        # band[r, x, k] = products[r, x, x + 1 + k] = C[d = D − 1 − k, y, x]
-        band = products.as_strided((r1 - r0, w, d), (w * wide, wide + 1, 1), storage_offset=1)
-        volume[r0:r1] = band.flip(-1)
+    for x0 in range(0, w, columns_per_tile):
+        x1 = min(w, x0 + columns_per_tile)
+        tile, wide = x1 - x0, x1 - x0 + d
+        products = torch.bmm(rows_l[:, x0:x1], padded_r[:, x0 : x1 + d].transpose(1, 2))  # (B·h)×T×(T+D)
+        # band[r, i, k] = products[r, i, i + 1 + k] = C[d = D − 1 − k, y, x₀ + i]
+        band = products.as_strided((b * h, tile, d), (tile * wide, wide + 1, 1), storage_offset=1)
+        volume[:, x0:x1] = band.flip(-1)
     return volume.view(b, h, w, d).permute(0, 3, 1, 2)
 
 

@@ -98,6 +98,15 @@ def test_correlation_variants_match_reference(fn, shape, channels_last):
     assert out[:, 10, :, :10].abs().max() == 0
 
 
+@pytest.mark.parametrize("tile", [1, 7, 12, 40, 64])
+def test_correlation_band_any_tile_width(tile):
+    torch.manual_seed(0)
+    left = torch.randn(2, 16, 3, 40).contiguous(memory_format=CL)
+    right = torch.randn(2, 16, 3, 40).contiguous(memory_format=CL)
+    out = correlation_band(left, right, 12, columns_per_tile=tile)
+    torch.testing.assert_close(out, correlation_volume(left, right, 12), rtol=0, atol=1e-5)
+
+
 @pytest.mark.parametrize("method", CORRELATION_METHODS)
 @pytest.mark.parametrize("channels_last", [False, True])
 def test_correlation_component_methods(method, channels_last):
