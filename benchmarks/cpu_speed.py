@@ -223,25 +223,46 @@ def model_macs(model: Any, height: int, width: int) -> int:
     return total[0]
 
 
-def conv_floor_runner(model: Any, height: int, width: int, dtype: Any) -> Callable[[], Any]:
-    """A pure convolution workload with the model's MACs: 3×3, 128→128 channels at 1/4 resolution,
-    channels-last, repeated (rounded up) until it has at least the model's convolution MACs."""
-    import math
+FLOOR_CHANNELS = 128
+FLOOR_CHANNEL_STEP = 8  # the last convolution's output channels are a multiple of this (the AVX2 vector width)
 
+
+def floor_convolutions(macs: int, height: int, width: int) -> list[int]:
+    """Output channels of the floor's 3×3 convolutions (128 input channels at 1/4 resolution): full 128→128
+    convolutions, then one narrower convolution for the rest, so that together they have the model's MACs
+    (to within a ``FLOOR_CHANNEL_STEP``-channel step of the last one)."""
+    per_channel = (height // 4) * (width // 4) * FLOOR_CHANNELS * 9
+    channels = max(FLOOR_CHANNEL_STEP, round(macs / per_channel / FLOOR_CHANNEL_STEP) * FLOOR_CHANNEL_STEP)
+    full, rest = divmod(channels, FLOOR_CHANNELS)
+    return [FLOOR_CHANNELS] * full + ([rest] if rest else [])
+
+
+def conv_floor_runner(model: Any, height: int, width: int, dtype: Any) -> Callable[[], Any]:
+    """A pure convolution workload with the model's MACs: 3×3 convolutions from 128 channels at 1/4
+    resolution, channels-last (:func:`floor_convolutions`)."""
     import torch
     import torch.nn.functional as F
 
     macs = model_macs(model, height, width)
-    x = torch.randn(1, 128, height // 4, width // 4, dtype=dtype).contiguous(memory_format=torch.channels_last)
-    w = torch.randn(128, 128, 3, 3, dtype=dtype).contiguous(memory_format=torch.channels_last)
-    per_conv = x.shape[2] * x.shape[3] * 128 * 128 * 9
-    repeats = max(1, math.ceil(macs / per_conv))
-    print(f"  conv floor: model {macs / 1e9:.1f} GMAC, {repeats} x {per_conv / 1e9:.2f} GMAC convolutions", flush=True)
+    x = torch.randn(1, FLOOR_CHANNELS, height // 4, width // 4, dtype=dtype).contiguous(
+        memory_format=torch.channels_last
+    )
+    outputs = floor_convolutions(macs, height, width)
+    weights = {
+        out: torch.randn(out, FLOOR_CHANNELS, 3, 3, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        for out in set(outputs)
+    }
+    floor_macs = sum(outputs) * x.shape[2] * x.shape[3] * FLOOR_CHANNELS * 9
+    print(
+        f"  conv floor: model {macs / 1e9:.2f} GMAC, floor {floor_macs / 1e9:.2f} GMAC "
+        f"({len(outputs)} 3x3 convolutions, 128 -> {'/'.join(map(str, outputs))} channels)",
+        flush=True,
+    )
 
     def run_floor() -> Any:
         with torch.inference_mode():
-            for _ in range(repeats):
-                y = F.conv2d(x, w, padding=1)
+            for out in outputs:
+                y = F.conv2d(x, weights[out], padding=1)
         return y
 
     return run_floor
