@@ -186,7 +186,7 @@ def correlation_band(left: Tensor, right: Tensor, num_disp: int = 48, columns_pe
     x < d zeros), so P[x − x₀, x − d − x₀ + D] = C[d, y, x]. The D-wide band of P is read with one strided view
     (no per-disparity loop) and copied, in reversed d order, into a B×h×w×D buffer: the channels-last memory of
     the B×D×h×w volume that the aggregation consumes. One batched GEMM per tile covers all rows; it costs
-    (T + D)/T times the multiply-adds of the direct form, at GEMM speed (whole rows, T = w, would cost
+    (T + D)/D times the multiply-adds of the direct form, at GEMM speed (whole rows, T = w, would cost
     (w + D)/D times).
 
     Args:
