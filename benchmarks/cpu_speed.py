@@ -83,7 +83,6 @@ _STEPS = (
     "fast_norm",
     "gemm_1x1",
     "fast_correlation",
-    "phase_deconv",
     "fast_upsample",
 )
 
@@ -100,7 +99,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "no_inplace_residual": ("all but the in-place residual sums", {**_ALL, "inplace_residual": False}),
     "no_gemm_1x1": ("all but gemm_1x1", {**_ALL, "gemm_1x1": False}),
     "no_fast_norm": ("all but fast_norm", {**_ALL, "fast_norm": False}),
-    "no_phase_deconv": ("all but phase_deconv", {**_ALL, "phase_deconv": False}),
+    "phase_deconv": ("all + the opt-in phase_deconv", {**_ALL, "phase_deconv": True}),
     "corr_inplace": ("all, in-place correlation instead of band", {**_ALL, "fast_correlation": "inplace"}),
     "no_fast_h": ("all but the LAS2-H fast pass (H: its own forward)", {**_ALL, "fast_h": False}),
     "batch_views": ("all + both views through the feature net as one batch", {**_ALL, "batch_views": True}),

@@ -112,10 +112,10 @@ def fasternet_weights(block: nn.Module) -> tuple[Tensor, Tensor, Tensor, Tensor,
 
 
 # The FasterNet blocks compute their hidden activations in chunks of pixel rows of about this many elements
-# (4 MB in bf16, 8 MB in fp32) instead of all at once (up to 29952×192 at 384×1248): the peak memory of a block
+# (2 MB in bf16, 4 MB in fp32) instead of all at once (up to 29952×192 at 384×1248): the peak memory of a block
 # drops by the rest of the hidden map, and the heap fragments less. Each chunk is a GEMM, a GELU and a GEMM of its
-# own, so smaller chunks cost speed (the trade-off is measured in docs/deployment.md).
-HIDDEN_CHUNK_ELEMENTS = 1 << 21
+# own: larger chunks are a little faster for LAS2-M but let the heap grow over many calls (docs/deployment.md).
+HIDDEN_CHUNK_ELEMENTS = 1 << 20
 
 # The bf16 oneDNN blocks (:class:`OneDNNFasterNetBlock`) take larger chunks (8 MB in bf16): their chunks are
 # separate primitive calls whose outputs are copied into the block's output, so smaller chunks cost time while

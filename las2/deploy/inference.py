@@ -27,10 +27,11 @@ switched off to measure it, see ``benchmarks/cpu_speed.py``):
 - ``fast_norm``: InstanceNorm layers become :class:`las2.deploy.blocks.FastInstanceNorm`;
 - ``gemm_1x1``: the remaining 1×1 convolutions become GEMMs (:class:`las2.deploy.blocks.GemmConv1x1`) and
   replicate-padded ones an explicit pad + convolution (:class:`las2.deploy.blocks.ReplicatePadConv`);
-- ``phase_deconv`` (fp32): ×2 transposed convolutions (kernel 4, stride 2, padding 1) with fewer than
+- ``phase_deconv`` (fp32, off by default): ×2 transposed convolutions (kernel 4, stride 2, padding 1) with fewer than
   :data:`PHASE_DECONV_MAX_CHANNELS` output channels, such as the 9 upsampling logits of the context heads,
   become :class:`las2.deploy.blocks.PhaseConvTranspose` (one dense 2×2 convolution and an interleave of its
-  four output phases: oneDNN's deconvolution is slow for so few output channels);
+  four output phases: oneDNN's deconvolution is slow for so few output channels). Off by default: its second
+  full-resolution temporary lets the heap of a long-running process settle later (``docs/deployment.md``);
 - ``channels_last``: weights and activations in ``torch.channels_last`` memory format;
 - ``fast_correlation`` / ``fast_upsample`` (S/M/L components): the cost volume
   (:class:`las2.models.cost_volume.Correlation`) and the final softmax + context upsampling (the
@@ -97,7 +98,7 @@ class InferenceOptions:
     reuse_buffers: bool = True  # GEMM blocks write their temporaries into one reused workspace
     inplace_residual: bool = True  # GEMM blocks whose input is a temporary write their residual sum into it
     gemm_1x1: bool = True  # remaining 1×1 convolutions as GEMMs; replicate-padded convs with an explicit pad
-    phase_deconv: bool = True  # fp32: ×2 transposed convolutions with few outputs as a 2×2 convolution + interleave
+    phase_deconv: bool = False  # fp32, opt-in: ×2 transposed convs with few outputs as a 2×2 conv + interleave
     fast_h: bool = True  # LAS2-H: its CPU-inference components (LAS2H.use_inference_components)
     precision: str = "fp32"  # "fp32" or "bf16" (weights and activations; see las2.deploy.precision)
     onednn_fusion: bool = True  # bf16: oneDNN fused epilogues (FasterNet blocks, strip attention, conv + act)
@@ -392,7 +393,6 @@ EXPORT_OPTIONS = InferenceOptions(
     fast_upsample=False,
     graph_ops=True,
     reuse_buffers=False,
-    phase_deconv=False,
 )
 """Options of the graph that :func:`las2.deploy.onnx.export_onnx` exports for S/M/L: the one model with BatchNorm
 folded, plain convolutions (runtimes fuse and lay them out themselves) and its export components: the MatMul +

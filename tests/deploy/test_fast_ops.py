@@ -381,11 +381,11 @@ def test_phase_conv_transpose_rejects_other_geometries(conv):
 @pytest.mark.parametrize(
     "options,replaced",
     [
-        (InferenceOptions(), 1),
-        (InferenceOptions(phase_deconv=False), 0),
-        (InferenceOptions(precision="bf16"), 0),
+        (InferenceOptions(phase_deconv=True), 1),
+        (InferenceOptions(), 0),
+        (InferenceOptions(precision="bf16", phase_deconv=True), 0),
     ],
-    ids=["default", "off", "bf16"],
+    ids=["on", "default-off", "bf16"],
 )
 def test_phase_deconv_replaces_few_channel_upsampling_only(options, replaced, model_s):
     fast = optimize_for_inference(model_s, options)
