@@ -45,6 +45,11 @@ def as_rows(x: Tensor) -> Tensor:
     return x.permute(0, 2, 3, 1).reshape(-1, x.shape[1])
 
 
+def is_channels_last(x: Tensor) -> bool:
+    """True for a tensor laid out channels-last (and not also plain-contiguous, as a 1×1 map or one channel is)."""
+    return x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+
+
 def from_rows(rows: Tensor, batch: int, height: int, width: int) -> Tensor:
     """Inverse of :func:`as_rows`: (B·H·W)×C rows → B×C×H×W in channels-last memory format (a view)."""
     return rows.view(batch, height, width, rows.shape[1]).permute(0, 3, 1, 2)
@@ -575,8 +580,7 @@ class PhaseConvTranspose(nn.Module):
         c = self.out_channels
         bias = None if self.bias is None else self.bias.to(x.dtype)
         windows = F.conv2d(x, self.weight.to(x.dtype), bias, padding=1).unflatten(1, (2, 2, c))  # B×2×2×C×(h+1)×(w+1)
-        channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
-        layout = torch.channels_last if channels_last else torch.contiguous_format
+        layout = torch.channels_last if is_channels_last(x) else torch.contiguous_format
         out = torch.empty(b, c, 2 * h, 2 * w, dtype=windows.dtype, device=x.device, memory_format=layout)
         out[:, :, 0::2, 0::2] = windows[:, 1, 1, :, :h, :w]
         out[:, :, 0::2, 1::2] = windows[:, 1, 0, :, :h, 1:]
@@ -649,9 +653,8 @@ class ReplicatePadConv(nn.Module):
         self.conv.load_state_dict(conv.state_dict())
 
     def forward(self, x: Tensor) -> Tensor:
-        channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
         padded = F.pad(x, self.pads, mode="replicate")
-        if channels_last:
+        if is_channels_last(x):
             padded = padded.contiguous(memory_format=torch.channels_last)
         return self.conv(padded)
 

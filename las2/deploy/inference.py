@@ -275,9 +275,8 @@ def mark_input_overwrites(model: nn.Module) -> int:
 
 def transform_modules(model: nn.Module, options: InferenceOptions) -> dict[str, int]:
     """Apply the module-level options to ``model`` in place (call on a copy). Returns counts per change."""
-    counts = {"gemm_blocks": 0, "folded_bn": 0, "instance_norms": 0, "gemm_1x1": 0, "replicate_pad_convs": 0}
-    counts["phase_deconvs"] = counts["inplace_blocks"] = 0
-    counts["onednn_blocks"] = 0
+    names = ("gemm_blocks", "onednn_blocks", "inplace_blocks", "folded_bn", "instance_norms", "gemm_1x1")
+    counts = dict.fromkeys((*names, "replicate_pad_convs", "phase_deconvs"), 0)
     block = block_parts(options)["fasternet_block"]
     if block != "reference":
         arguments = {"workspace": Workspace() if options.reuse_buffers else None} if block == "gemm" else {}
